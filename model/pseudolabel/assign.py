@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from model.geometry import camera_centres, inside_boxes, invert_rigid, project, transform_points
 from model.pseudolabel.clip import Clip
@@ -29,6 +30,9 @@ from model.pseudolabel.triangulation import Points
 @dataclass
 class AssignConfig:
     center: Literal["barycentre", "cuboid"] = "barycentre"
+    # barycentre: metres; each point weighs 1 / its neighbours this close (the clustering's delta), so dense
+    # faces do not pull the centre; 0: the plain mean
+    density_radius: float = 0.5
     complete_hidden: bool = True  # cuboid: complete sides shorter than the class's typical size (CLASS_SIZES)
     min_consistency: float = 0.8  # share of the track's box centres that the cluster's projection must cover
     margin: float = 0.25  # the cluster's projection grows by this fraction of its size for the consistency test
@@ -115,9 +119,26 @@ def cuboid_centre(xyz: np.ndarray, viewpoint: np.ndarray | None = None,
     return np.array([cx, (y_lo + y_hi) / 2.0, cz])
 
 
-def target(xyz: np.ndarray, center: str, viewpoint: np.ndarray | None = None,
+def barycentre(xyz: np.ndarray, radius: float) -> np.ndarray:
+    """Mean of the points, each weighted by one over the number of points within `radius` of it.
+
+    SfM samples an object's faces unevenly: the rear of a parked car, seen from afar for many
+    frames and at many scales, collects as many points as its side, which is 2-3 times larger
+    and seen only while passing. The plain mean is pulled towards the densest face (up to half
+    a car length in front of the centre); weighting by inverse local density gives every part
+    of the surface the same say. radius <= 0: the plain mean.
+    """
+    if radius <= 0 or len(xyz) < 2:
+        return xyz.mean(0)
+    weight = 1.0 / cKDTree(xyz).query_ball_point(xyz, radius, return_length=True)
+    return weight @ xyz / weight.sum()
+
+
+def target(xyz: np.ndarray, config: AssignConfig, viewpoint: np.ndarray | None = None,
            size: tuple[float, float, float] | None = None) -> np.ndarray:
-    return xyz.mean(0) if center == "barycentre" else cuboid_centre(xyz, viewpoint, size)
+    if config.center == "barycentre":
+        return barycentre(xyz, config.density_radius)
+    return cuboid_centre(xyz, viewpoint, size)
 
 
 def viewpoint(points: Points, ids: np.ndarray) -> np.ndarray:
@@ -226,7 +247,7 @@ def assign(clip: Clip, points: Points, clusters: list[np.ndarray], config: Assig
         track_id = int(tracks[column])
         xyz = points.xyz[clusters[c]]
         size = CLASS_SIZES.get(classes[track_id]) if config.complete_hidden else None
-        world = target(xyz, config.center, viewpoint(points, clusters[c]), size)
+        world = target(xyz, config, viewpoint(points, clusters[c]), size)
         share = consistency(clip, points, track_id, world, xyz, config)
         low = None if ground is None else \
             float(np.percentile(-(xyz @ ground[0] + ground[1]), config.low_percentile) / ground[2])

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from model.formats.errors import FormatError
 from model.formats.kitti import KittiSequence, intrinsics_from_p2
 
 
@@ -46,14 +47,56 @@ class Clip:
         return world_from_rig @ np.stack([self.rig_from_camera[int(c)] for c in self.cameras])
 
 
-def from_kitti(seq: KittiSequence, use_poses: bool = True) -> Clip:
-    """The image_02 camera of a KITTI tracking sequence, with its poses (if any) and label boxes."""
-    by_frame = seq.labels_by_frame()
-    boxes = [[Box(o.track_id, o.bbox, o.type) for o in by_frame.get(f, []) if o.type != "DontCare"]
-             for f in range(len(seq.image_paths))]
-    n = len(seq.image_paths)
-    K, offset = intrinsics_from_p2(seq.p2)
+def _rig_from_camera(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """K and rig_from_camera of a rectified KITTI camera, P = K [I | t]: the camera sits at -t in the rig."""
+    K, offset = intrinsics_from_p2(p)
     rig_from_camera = np.eye(4)
-    rig_from_camera[:3, 3] = -offset  # P2 = K [I | offset]: image_02 sees rig points shifted by offset
-    return Clip(list(seq.image_paths), np.arange(n), np.zeros(n, np.int64), [K], [seq.image_size],
-                seq.poses if use_poses else None, boxes, [rig_from_camera])
+    rig_from_camera[:3, 3] = -offset
+    return K, rig_from_camera
+
+
+def stereo_images(seq: KittiSequence) -> list[Path]:
+    """image_03's frames when the sequence has them and its calib gives image_03 its own place (P3).
+
+    A P3 equal to P2 describes no second camera (files written with P0..P3 = P2 as placeholders,
+    e.g. a synthetic clip whose image_03 is a side camera), so it does not count.
+    """
+    p3 = seq.calib.get("P3")
+    folder = seq.root / "image_03" / seq.name
+    if p3 is None or np.allclose(p3, seq.p2) or not folder.is_dir():
+        return []
+    paths = sorted(p for p in folder.glob("*") if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
+    if [p.name for p in paths] != [p.name for p in seq.image_paths]:
+        raise FormatError(folder, f"image_03 holds {len(paths)} frames that do not match image_02's "
+                          f"{len(seq.image_paths)} (same file names expected)")
+    return paths
+
+
+def from_kitti(seq: KittiSequence, use_poses: bool = True, stereo: bool = True) -> Clip:
+    """A KITTI tracking sequence with its poses (if any) and image_02's label boxes.
+
+    With `stereo` and an image_03 folder plus a P3 line (`stereo_images`), image_03 joins as a
+    second camera without boxes: it adds observations (stereo and temporal matches) to the
+    points that image_02's boxes select.
+    """
+    by_frame = seq.labels_by_frame()
+    n = len(seq.image_paths)
+    boxes = [[Box(o.track_id, o.bbox, o.type) for o in by_frame.get(f, []) if o.type != "DontCare"]
+             for f in range(n)]
+    K2, rig_from_02 = _rig_from_camera(seq.p2)
+    right = stereo_images(seq) if stereo else []
+    poses = seq.poses if use_poses else None
+    if not right:
+        return Clip(list(seq.image_paths), np.arange(n), np.zeros(n, np.int64), [K2], [seq.image_size],
+                    poses, boxes, [rig_from_02])
+    import cv2
+
+    first = cv2.imread(str(right[0]), cv2.IMREAD_UNCHANGED)
+    if first is None:
+        raise FormatError(right[0], "cannot be decoded as an image")
+    K3, rig_from_03 = _rig_from_camera(seq.calib["P3"])
+    frames = np.arange(n)
+    return Clip(list(seq.image_paths) + right, np.r_[frames, frames], np.r_[np.zeros(n, np.int64), np.ones(n, np.int64)],
+                [K2, K3], [seq.image_size, (int(first.shape[1]), int(first.shape[0]))],
+                None if poses is None else np.concatenate([poses, poses]), boxes + [[] for _ in range(n)],
+                [rig_from_02, rig_from_03])

@@ -116,9 +116,9 @@ def run(clip: Clip, out_dir: Path, config: PseudoLabelConfig | None = None,
     feats = features_stage.main(clip.image_paths, out_dir / features_stage.FILE, config.features, boxes)
     lap("features")
     report_progress(0.3, "matching")
-    pairs = pairs_stage.main(clip.frames, config.pairs)
+    pairs = pairs_stage.main(clip.frames, config.pairs, clip.cameras)
     matches = matching_stage.main(feats, pairs, Ks, sizes, world_from_camera, config.features.kind,
-                                  out_dir / matching_stage.FILE, config.matching)
+                                  out_dir / matching_stage.FILE, config.matching, config.features.torch_threads)
     if not matches:
         raise ClipRefused("no image pair has enough verified matches: too little texture or overlap")
     lap("matching")

@@ -6,12 +6,15 @@ from dataclasses import dataclass, fields, replace
 
 KITTI_FOCAL = 721.5377  # KITTI image_02 focal length at 1242 px width
 KITTI_WIDTH = 1242
+STEREO_BASELINE = 0.54  # metres between KITTI's image_02 and image_03 cameras
 
 # Camera name -> (image folder suffix, yaw in degrees (+ is right), offset in metres from the front camera).
 CAMERAS = {
     "front": ("02", 0.0, (0.0, 0.0, 0.0)),
     "front_left": ("03", -50.0, (-0.4, 0.0, -0.2)),
     "front_right": ("04", 50.0, (0.4, 0.0, -0.2)),
+    # KITTI's right colour camera: parallel to the front one, 0.54 m to its right (folder 03, P3 in calib).
+    "stereo_right": ("03", 0.0, (STEREO_BASELINE, 0.0, 0.0)),
 }
 
 
@@ -55,6 +58,10 @@ class SynthConfig:
         if unknown or repeated or not self.cameras or self.cameras[0] != "front":
             raise ValueError(f"cameras must start with 'front' and be distinct ones of {', '.join(CAMERAS)}; "
                              f"got {self.cameras}")
+        folders = [CAMERAS[c][0] for c in self.cameras]
+        if len(set(folders)) < len(folders):
+            raise ValueError(f"cameras {self.cameras} would share an image folder (front_left and stereo_right "
+                             "both write image_03): pick one of them")
         if not 0.0 <= self.same_look <= 1.0:
             raise ValueError("same_look is a fraction in 0..1")
         amounts = ("moving", "parked", "pedestrians", "ego_speed", "sway_deg", "noise", "blur", "lighting")

@@ -9,6 +9,7 @@
     training/rig/SEQ.json                 cameras, their folders and front_from_camera extrinsics
     image_03 / label_03 / calib_03 / poses_03 / instance_03   front-left camera (optional),
     image_04 / ... _04                                        front-right camera (optional)
+    image_03 / ... _03, P3 in calib/SEQ.txt                   or the stereo right camera (optional)
     mot/train/SYN-SEQ/{img1, gt/gt.txt, seqinfo.ini}          MOTChallenge copy of the front camera
     video/SEQ.mp4                                             the front camera as a video
 
@@ -28,10 +29,12 @@ import cv2
 import numpy as np
 
 from model.formats import kitti, mot
-from model.synth.config import SynthConfig
+from model.synth.config import CAMERAS, SynthConfig
 from model.synth.layout import CameraPaths
 from model.synth.render import Rendered, photometric, render, sky
 from model.synth.scene import Actor, Scene, build_scene
+
+STEREO = "stereo_right"  # the camera whose projection the front calib's P3 line gives
 
 # Visible fraction >= 0.95: fully visible (KITTI occluded 0), >= 0.5: partly (1), less: largely occluded (2).
 OCCLUSION_LEVELS = (0.95, 0.5)
@@ -81,6 +84,13 @@ def mot_row(obj: kitti.KittiObject, visibility: float) -> mot.MotRow:
     cls = mot.MOT_CLASS_IDS["Pedestrian" if obj.type == "Pedestrian" else "Car"]
     return mot.MotRow(obj.frame + 1, obj.track_id + 1, round(x1, 2), round(y1, 2), round(x2 - x1, 2),
                       round(y2 - y1, 2), 1.0, cls, round(visibility, 4))
+
+
+def stereo_calib(K: np.ndarray) -> dict[str, np.ndarray]:
+    """P3 of the front camera's calib when the stereo camera is rendered: K [I | t] with t the
+    front camera's origin seen from the stereo one, as in KITTI (where P3 has t_x = -0.54 m)."""
+    offset = np.asarray(CAMERAS[STEREO][2], np.float64)
+    return {"P3": K @ np.c_[np.eye(3), -offset]}
 
 
 def write_json(path: Path, data: object) -> None:
@@ -212,7 +222,8 @@ def generate(config: SynthConfig, out: str | Path, workers: int = 1,
     rig = {}
     for cam in config.cameras:
         kitti.write_labels(paths[cam].label, labels[cam])
-        kitti.write_calib(paths[cam].calib, p2)
+        kitti.write_calib(paths[cam].calib, p2, stereo_calib(scene.K) if cam == "front" and STEREO in config.cameras
+                          else None)
         kitti.write_poses(paths[cam].poses, scene.world_from_road @ scene.rig[cam])
         front_from_cam = np.linalg.inv(scene.rig["front"][0]) @ scene.rig[cam][0]
         rig[cam] = {"folder": paths[cam].image.parent.name,

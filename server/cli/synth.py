@@ -28,7 +28,7 @@ def register(app: typer.Typer) -> None:
         size: Annotated[str | None, typer.Option("--size", help="Image size WxH, e.g. 1242x375.")] = None,
         seed: Annotated[int, typer.Option("--seed", help="Same seed, same bytes.")] = 0,
         fps: Annotated[float | None, typer.Option("--fps")] = None,
-        cameras: Annotated[str | None, typer.Option("--cameras", help="front[,front_left][,front_right]")] \
+        cameras: Annotated[str | None, typer.Option("--cameras", help="front[,front_left][,front_right][,stereo_right]")] \
             = None,
         moving: Annotated[int | None, typer.Option("--moving", help="Moving cars.")] = None,
         parked: Annotated[int | None, typer.Option("--parked", help="Parked cars and vans.")] = None,

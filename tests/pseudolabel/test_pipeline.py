@@ -12,6 +12,7 @@ import pytest
 from plyfile import PlyData
 from scene import labels, make_texture, render, street, write_kitti
 
+from model.formats.errors import FormatError
 from model.formats.kitti import KittiSequence, load_sequence
 from model.formats.pseudolabels import read_pseudo_labels
 from model.metrics.depth import depth_metrics
@@ -56,8 +57,12 @@ def test_barycentre_is_the_papers_target(street_run: tuple[PseudoLabels, Path], 
     cuboid = {t.track_id: t.world for t in result.tracks}
     truth = {o.track_id: o.center_3d for o in street_seq.labels if o.frame == 0}  # camera 0 is the world frame
     assert {t.track_id for t in bary if t.static} == PARKED
-    for t in bary:
-        np.testing.assert_allclose(t.world, result.points.xyz[result.clusters[t.cluster]].mean(0))
+    plain = assign.assign(clip, result.points, result.clusters, assign.AssignConfig(center="barycentre",
+                                                                                    density_radius=0.0))
+    for t, p in zip(bary, plain):
+        xyz = result.points.xyz[result.clusters[t.cluster]]
+        np.testing.assert_allclose(t.world, assign.barycentre(xyz, 0.5))
+        np.testing.assert_allclose(p.world, xyz.mean(0))
         # the visible surface's barycentre sits on the camera's side of the centre, within half a car length
         assert t.world[2] < truth[t.track_id][2] and np.linalg.norm(t.world - truth[t.track_id]) < 2.5
         assert np.linalg.norm(cuboid[t.track_id] - truth[t.track_id]) < np.linalg.norm(t.world - truth[t.track_id])
@@ -145,3 +150,51 @@ def test_two_camera_rig(street_seq: KittiSequence, tmp_path: Path):
     assert len({(lab.frame, lab.track_id) for lab in result.labels}) == len(result.labels)
     errors = [np.linalg.norm(lab.camera - truth[(lab.frame, lab.track_id)]) for lab in result.labels]
     assert np.median(errors) < 0.8 and max(errors) < 2.0
+
+
+def test_stereo_kitti_sequence_uses_image_03(street_root: Path, tmp_path: Path):
+    """A KITTI sequence with image_03/SEQ and a P3 line: image_03 joins as a second camera without boxes,
+    placed from P3 = K [I | t] (the camera sits at -t); a P3 equal to P2 is no second camera."""
+    import shutil
+
+    from model.formats.kitti import read_calib, write_calib
+
+    root = tmp_path / "stereo"
+    shutil.copytree(street_root, root)
+    seq = load_sequence(root, "0000", require_labels=True)
+    assert from_kitti(seq).num_images == seq.num_frames  # no image_03 folder
+    shutil.copytree(root / "image_02", root / "image_03")
+    assert from_kitti(load_sequence(root, "0000")).num_images == seq.num_frames  # P3 = P2: not a camera
+    p2 = read_calib(root / "calib" / "0000.txt")["P2"]
+    K = p2[:, :3]
+    write_calib(root / "calib" / "0000.txt", p2, {"P3": K @ np.c_[np.eye(3), [-0.54, 0.0, 0.0]]})
+    seq = load_sequence(root, "0000", require_labels=True)
+    clip = from_kitti(seq)
+    n = seq.num_frames
+    assert clip.num_images == 2 * n and clip.cameras.tolist() == [0] * n + [1] * n
+    assert clip.frames.tolist() == list(range(n)) * 2 and all(not b for b in clip.boxes[n:])
+    np.testing.assert_allclose(clip.rig_from_camera[1][:3, 3], [0.54, 0.0, 0.0])
+    np.testing.assert_allclose(clip.poses[n:], clip.poses[:n])
+    assert from_kitti(seq, stereo=False).num_images == n
+    (root / "image_03" / "0000" / "000000.png").unlink()
+    with pytest.raises(FormatError, match="image_03 holds"):
+        from_kitti(load_sequence(root, "0000"))
+
+
+def test_synthetic_stereo_clip(tmp_path: Path):
+    """A synthetic clip with KITTI's second camera: both cameras reconstruct one scene, image_03
+    observes points inside image_02's boxes, and labels stay in image_02's frame."""
+    from model.synth import generate, preset
+
+    split = generate(preset("small", frames=10, seed=3, cameras=("front", "stereo_right"), write_mot=False,
+                            write_video=False, write_instances=False), tmp_path / "clip")
+    seq = load_sequence(split, "0000", require_labels=True)
+    config = PseudoLabelConfig()
+    config.pairs.cross_camera_window = 0
+    result = run(from_kitti(seq), tmp_path / "out", config)
+    n = seq.num_frames
+    assert result.report["images"] == 2 * n and result.points.registered.all()
+    in_clusters = np.isin(result.points.obs_point, np.concatenate(result.clusters))
+    assert (result.points.obs_image[in_clusters] >= n).any()
+    # window 4: 9 + 8 + 7 + 6 temporal pairs per camera, and no cross-camera pair but each frame's stereo pair
+    assert result.report["matched_pairs"] <= 2 * 30 + n

@@ -15,7 +15,7 @@ from model.geometry import (
 )
 from model.metrics.depth import depth_metrics
 from model.pseudolabel import pairs
-from model.pseudolabel.assign import cuboid_centre
+from model.pseudolabel.assign import barycentre, cuboid_centre
 from model.pseudolabel.clustering import components, largest_component
 from model.pseudolabel.matching import mutual_nearest
 from model.pseudolabel.scale import estimate_ground, ground_plane, scale_by_camera_height
@@ -75,6 +75,10 @@ def test_sequential_pairs_window():
     assert got.tolist() == [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3], [3, 4]]
     two_cameras = pairs.main(np.array([0, 0, 1, 1]), pairs.PairsConfig(window=0))
     assert two_cameras.tolist() == [[0, 1], [2, 3]]
+    frames, cameras = np.array([0, 1, 2, 0, 1, 2]), np.array([0, 0, 0, 1, 1, 1])
+    stereo = pairs.main(frames, pairs.PairsConfig(window=1, cross_camera_window=0), cameras)
+    assert stereo.tolist() == [[0, 1], [0, 3], [1, 2], [1, 4], [2, 5], [3, 4], [4, 5]]
+    assert len(pairs.main(frames, pairs.PairsConfig(window=1), cameras)) == 11  # + the 4 cross pairs 1 frame apart
 
 
 def test_mutual_nearest_with_ratio_test():
@@ -97,6 +101,19 @@ def test_clustering_keeps_the_largest_connected_cluster():
     labels = components(xyz, 0.5)
     assert len(np.unique(labels[:300])) == 1 and len(np.unique(labels)) >= 3
     assert set(largest_component(xyz, 0.5).tolist()) == set(range(300))
+
+
+def test_barycentre_weighs_the_surface_not_the_samples():
+    """A parked car seen from behind: its rear face sampled 4x more densely than its (larger) side.
+    The plain mean sits near the rear; the density-weighted barycentre near the middle of the seen L."""
+    rng = np.random.default_rng(6)
+    rear = np.c_[rng.uniform(-0.8, 0.8, 800), rng.uniform(0, 1.5, 800), np.full(800, 10.0)]
+    side = np.c_[np.full(400, -0.8), rng.uniform(0, 1.5, 400), rng.uniform(10, 14, 400)]
+    xyz = np.vstack([rear, side])
+    area_weighted = (1.6 * 10.0 + 4.0 * 12.0) / 5.6  # depth of the seen surface's centroid
+    np.testing.assert_allclose(barycentre(xyz, 0.0), xyz.mean(0))
+    assert abs(barycentre(xyz, 0.0)[2] - area_weighted) > 0.7
+    assert abs(barycentre(xyz, 0.5)[2] - area_weighted) < 0.25
 
 
 def test_cuboid_centre_and_ground_plane():

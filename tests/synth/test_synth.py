@@ -250,3 +250,23 @@ def test_camera_effects_change_pixels_not_truth(tmp_path: Path) -> None:
     assert np.abs(images[1][0] - images[0][0]).mean() > 3.0
     gains = [images[1][f].mean() / images[0][f].mean() for f in range(3)]
     assert gains[0] == pytest.approx(1.0, abs=0.03) and gains[2] > gains[0] + 0.05  # brightness drifts
+
+
+def test_stereo_camera_is_kittis_image_03(tmp_path: Path) -> None:
+    """stereo_right: parallel to the front camera, 0.54 m to its right, written as image_03 with P3 in the
+    front calib (as KITTI); the front camera's files are those of a clip without it."""
+    base = preset("small", frames=2, write_mot=False, write_video=False, write_instances=False)
+    mono = generate(base, tmp_path / "mono")
+    split = generate(replace(base, cameras=("front", "stereo_right")), tmp_path / "stereo")
+    for name in ("image_02/0000/000001.png", f"label_02/{SEQ}.txt", f"poses/{SEQ}.txt"):
+        assert (split / name).read_bytes() == (mono / name).read_bytes()
+    front = kitti.load_sequence(split, SEQ, require_labels=True)
+    K, offset = kitti.intrinsics_from_p2(front.calib["P3"])
+    np.testing.assert_allclose(K, front.K)
+    np.testing.assert_allclose(offset, [-0.54, 0.0, 0.0], atol=1e-9)
+    assert len(list((split / "image_03" / SEQ).glob("*.png"))) == 2
+    right = load_camera(split, SEQ, "stereo_right")
+    np.testing.assert_allclose(right.poses[:, :3, 3] - front.poses[:, :3, 3],
+                               front.poses[:, :3, 0] * 0.54, atol=1e-9)  # 0.54 m along the camera's x
+    with pytest.raises(ValueError, match="share an image folder"):
+        preset("small", cameras=("front", "front_left", "stereo_right"))
