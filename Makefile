@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 export HF_HUB_OFFLINE := 1
 
-.PHONY: install demo test tools bench
+.PHONY: install demo test tools bench checkpoint
 
 $(BIN)/p3dtrack: pyproject.toml requirements/no-deps.txt
 	$(PY) -m venv $(VENV)
@@ -26,5 +26,16 @@ demo: install
 test: install tools
 	$(BIN)/python -m pytest -q
 
-bench: install
+bench: install checkpoints/kitti-like/train/model.pt
 	$(BIN)/python bench/run_all.py
+
+# The trained checkpoint of the benchmarks: the `small` network on generated kitti-like clips, with
+# its held-out metrics (checkpoints/kitti-like/metrics.json). About 40 min on the CPU; interrupted
+# runs continue. LABELS=truth trains it on the true 3D centres instead (Table 4's upper bound).
+LABELS ?= sfm
+CHECKPOINT_DIR := checkpoints/kitti-like$(if $(filter truth,$(LABELS)),-truth,)
+checkpoint: install
+	$(BIN)/python -m model.train.synthetic --out $(CHECKPOINT_DIR) --labels $(LABELS)
+
+checkpoints/kitti-like/train/model.pt:
+	$(MAKE) checkpoint LABELS=sfm

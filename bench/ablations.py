@@ -1,12 +1,15 @@
 """The paper's ablation rows (Tables 2, 3, 5) on real KITTI motion: PointRCNN detections, sequences 0000-0010.
 
+The same rows with learned weights, on generated clips, are `bench/learned_tracking.py`; this
+script is their counterpart on real driving data, where no images (hence no network) are available.
+
 The images of these sequences are not in the shared data, so appearance embeddings are simulated:
 each detection overlapping a ground-truth car (IoU >= 0.5) gets that object's prototype plus Gaussian
 noise (`--noise`, same-object cosine about 1 / (1 + noise^2)), others a random vector. Prototypes share
 a common "car" part (`--shared`: cosine between two cars' prototypes), as real ReID features do. The
-3D term uses the detector's 3D centres and the Kalman filter (geometric scorer); without a trained
-network the "+gnn" rows equal the rows before them, and Table 4 (3D from SfM-only pseudo labels) needs
-a network trained on those labels, so neither is measured here.
+3D term uses the detector's 3D centres and the Kalman filter (geometric scorer); without a network
+the "+gnn" rows equal the rows before them, and Table 4 (the 3D representation learned from SfM
+labels or from true 3D) needs images, so neither is measured here.
 
     .venv/bin/python bench/ablations.py [--seqs 0000,0001] [--noise 0.5] [--shared 0.3]
 """

@@ -61,7 +61,7 @@ def one_frame(model: P3DTrackModel, image: torch.Tensor, boxes: torch.Tensor, pr
     index = torch.randint(0, out["feat"].shape[2] * out["feat"].shape[3], (1, objects), device=device)
     feat3d = None
     if model.rep3d is not None:
-        centers, _ = model.centers_at(out["feat"], index)
+        centers, _ = model.centers_at(out, index)
         feat3d = model.rep3d.encode(centers[0])
     sync(device)
     t1 = time.perf_counter()

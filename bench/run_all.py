@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 BENCH_DIR = Path(__file__).resolve().parent
-ORDER = ["synth_speed", "pseudolabel_accuracy", "model_latency", "kitti_tracking", "ablations", "stream_latency",
+ORDER = ["synth_speed", "pseudolabel_accuracy", "model_latency", "kitti_tracking", "ablations", "learned_tracking", "stream_latency",
          "service_throughput", "viewer_scene"]
 
 

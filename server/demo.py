@@ -35,7 +35,7 @@ class LoopConfig:
         "resize_range": [1.0, 1.0], "epochs_reid": 2, "epochs_det": 12, "epochs_3drl": 6, "epochs_assoc": 3,
         "reid_max_crops_per_track": 8, "max_objects": 24,
     })
-    tracker_preset: str = "kitti"
+    tracker_preset: str = "kitti-mono"
     job_timeout_s: float = 3600.0
 
 

@@ -24,35 +24,47 @@ def moving_objects(labels: list[KittiObject], poses: np.ndarray, moving_threshol
     return {tid for tid, pts in world.items() if np.linalg.norm(np.stack(pts) - pts[0], axis=1).max() > moving_threshold}
 
 
-def track_depth_metrics(labels: list[KittiObject], states: list[TrackState], poses: np.ndarray | None = None,
-                        max_depth: float = 75.0, moving_threshold: float = 1.0) -> dict[str, dict[str, float]]:
-    """Depth metrics of result centres (z, camera frame) for "all", "static" and "moving" objects."""
+def match_to_truth(labels: list[KittiObject], boxes_by_frame: dict[int, np.ndarray]
+                   ) -> list[tuple[int, int, KittiObject]]:
+    """(frame, row, truth) for every box (rows of boxes_by_frame[frame], x1 y1 x2 y2) paired with the
+    ground-truth object with a 3D box it overlaps most: IoU >= 0.5, Hungarian per frame."""
     from model.track.tracker import box_iou
 
     gt_by_frame: dict[int, list[KittiObject]] = {}
     for obj in labels:
         if obj.has_3d and obj.type != "DontCare":
             gt_by_frame.setdefault(obj.frame, []).append(obj)
+    pairs = []
+    for frame, boxes in boxes_by_frame.items():
+        gt = gt_by_frame.get(frame, [])
+        if not gt or not len(boxes):
+            continue
+        iou = box_iou(np.asarray(boxes, np.float64).reshape(-1, 4), np.array([o.bbox for o in gt]))
+        rows, cols = linear_sum_assignment(-iou)
+        pairs += [(frame, int(r), gt[c]) for r, c in zip(rows, cols) if iou[r, c] >= 0.5]
+    return pairs
+
+
+def split_metrics(pred: np.ndarray, truth: np.ndarray, moving: np.ndarray | None,
+                  max_depth: float = 75.0) -> dict[str, dict[str, float]]:
+    """Depth metrics for "all" objects and, when motion is known, for "static" and "moving" ones."""
+    out = {"all": depth_metrics(pred, truth, max_depth)}
+    if moving is not None:
+        out["static"] = depth_metrics(pred[~moving], truth[~moving], max_depth)
+        out["moving"] = depth_metrics(pred[moving], truth[moving], max_depth)
+    return out
+
+
+def track_depth_metrics(labels: list[KittiObject], states: list[TrackState], poses: np.ndarray | None = None,
+                        max_depth: float = 75.0, moving_threshold: float = 1.0) -> dict[str, dict[str, float]]:
+    """Depth metrics of result centres (z, camera frame) for "all", "static" and "moving" objects."""
     res_by_frame: dict[int, list[TrackState]] = {}
     for s in states:
         if s.center_cam is not None:
             res_by_frame.setdefault(s.frame, []).append(s)
+    pairs = match_to_truth(labels, {f: np.array([s.box for s in res]) for f, res in res_by_frame.items()})
     moving = moving_objects(labels, poses, moving_threshold) if poses is not None else set()
-    pred, truth, is_moving = [], [], []
-    for frame, res in res_by_frame.items():
-        gt = gt_by_frame.get(frame, [])
-        if not gt:
-            continue
-        iou = box_iou(np.array([s.box for s in res]), np.array([o.bbox for o in gt]))
-        rows, cols = linear_sum_assignment(-iou)
-        for r, c in zip(rows, cols):
-            if iou[r, c] >= 0.5:
-                pred.append(res[r].center_cam[2])
-                truth.append(gt[c].center_3d[2])
-                is_moving.append(gt[c].track_id in moving)
-    pred_a, truth_a, moving_a = np.array(pred), np.array(truth), np.array(is_moving, bool)
-    out = {"all": depth_metrics(pred_a, truth_a, max_depth)}
-    if poses is not None:
-        out["static"] = depth_metrics(pred_a[~moving_a], truth_a[~moving_a], max_depth)
-        out["moving"] = depth_metrics(pred_a[moving_a], truth_a[moving_a], max_depth)
-    return out
+    pred = np.array([res_by_frame[f][r].center_cam[2] for f, r, _ in pairs])
+    truth = np.array([o.center_3d[2] for _, _, o in pairs])
+    is_moving = np.array([o.track_id in moving for _, _, o in pairs], bool) if poses is not None else None
+    return split_metrics(pred, truth, is_moving, max_depth)

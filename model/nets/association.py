@@ -80,8 +80,7 @@ class ObjectFeatures:
 @dataclass
 class AssociationScores:
     appearance_sim: np.ndarray  # (T, D)
-    sim3d: np.ndarray | None  # (T, D); None for the baseline model
-    matching: np.ndarray  # (T, D) in 0..1
+    matching: np.ndarray | None  # (T, D) in 0..1; None when not asked for
 
 
 def encode_3d(model: P3DTrackModel, centers: np.ndarray) -> np.ndarray:
@@ -93,11 +92,14 @@ def encode_3d(model: P3DTrackModel, centers: np.ndarray) -> np.ndarray:
         return model.rep3d.encode(c).cpu().numpy()
 
 
-def association_scores(model: P3DTrackModel, tracks: ObjectFeatures, dets: ObjectFeatures) -> AssociationScores:
-    """Similarities and the learned matching between T tracks and D detections.
+def association_scores(model: P3DTrackModel, tracks: ObjectFeatures, dets: ObjectFeatures,
+                       match: bool = True) -> AssociationScores:
+    """Similarities and (with `match`: the GNN and the graph-matching QP, the costly part) the learned
+    matching between T tracks and D detections.
 
     A 3D model given no feat3d on one side (a track without a predicted centre, say) matches on
-    zero 3D features there, i.e. on appearance alone; sim3d is then None.
+    zero 3D features there, i.e. on appearance alone. (The tracker's 3D term compares positions
+    under the Kalman filter, `model.track.scoring.position_similarity`; the 3D features act here.)
     """
     dev = model.device
 
@@ -112,11 +114,10 @@ def association_scores(model: P3DTrackModel, tracks: ObjectFeatures, dets: Objec
         d_3d = tensor(dets.feat3d) if dets.feat3d is not None else d_app.new_zeros(len(d_app), dim)
     with torch.no_grad():
         app = _cosine(t_app[None], d_app[None])[0].cpu().numpy()
-        sim3d = None
-        if t_3d is not None and d_3d is not None and tracks.feat3d is not None and dets.feat3d is not None:
-            sim3d = _cosine(t_3d[None], d_3d[None])[0].cpu().numpy()
-        if len(t_app) == 0 or len(d_app) == 0:
+        if not match:
+            matching = None
+        elif len(t_app) == 0 or len(d_app) == 0:
             matching = np.zeros((len(t_app), len(d_app)), np.float32)
         else:
             matching = model.association.match(object_features(t_app, t_3d), object_features(d_app, d_3d))
-    return AssociationScores(app, sim3d, matching)
+    return AssociationScores(app, matching)

@@ -35,17 +35,20 @@ class NetConfig:
         return len(self.classes)
 
     @classmethod
+    def preset(cls, name: str, **overrides: object) -> NetConfig:
+        """`full` (the paper's DLA-34 and ResNet-50), `small` (narrow layers that a CPU trains in an hour)
+        or `tiny` (a few channels per layer: tests and smoke runs), with some fields replaced."""
+        if name not in NET_PRESETS:
+            raise ValueError(f"unknown network preset {name!r} (known: {', '.join(NET_PRESETS)})")
+        return cls(**{**NET_PRESETS[name], **overrides})  # type: ignore[arg-type]
+
+    @classmethod
     def full(cls, **overrides: object) -> NetConfig:
-        return cls(**overrides)  # type: ignore[arg-type]
+        return cls.preset("full", **overrides)
 
     @classmethod
     def tiny(cls, **overrides: object) -> NetConfig:
-        """A few channels per layer: for tests and smoke runs on a shared CPU."""
-        base: dict[str, object] = {"levels": (1, 1, 1, 1, 1, 1), "channels": (4, 8, 16, 16, 32, 32), "head_conv": 16,
-                                   "rep3d_hidden": 16, "feat3d_dim": 16, "reid_layers": (1, 1, 1, 1), "reid_dim": 16,
-                                   "reid_size": (32, 32), "gnn_hidden": 32, "score_threshold": 0.05}
-        base.update(overrides)
-        return cls(**base)  # type: ignore[arg-type]
+        return cls.preset("tiny", **overrides)
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -59,3 +62,14 @@ class NetConfig:
             raise KeyError(", ".join(unknown))
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
         return cls(**values)  # type: ignore[arg-type]
+
+
+NET_PRESETS: dict[str, dict[str, object]] = {
+    "full": {},
+    "small": {"levels": (1, 1, 1, 1, 1, 1), "channels": (8, 16, 32, 64, 128, 128), "head_conv": 32,
+              "rep3d_hidden": 64, "feat3d_dim": 64, "reid_layers": (1, 1, 1, 1), "reid_dim": 64,
+              "reid_size": (64, 64), "gnn_hidden": 128, "score_threshold": 0.1},
+    "tiny": {"levels": (1, 1, 1, 1, 1, 1), "channels": (4, 8, 16, 16, 32, 32), "head_conv": 16,
+             "rep3d_hidden": 16, "feat3d_dim": 16, "reid_layers": (1, 1, 1, 1), "reid_dim": 16,
+             "reid_size": (32, 32), "gnn_hidden": 32, "score_threshold": 0.05},
+}

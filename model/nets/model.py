@@ -58,12 +58,13 @@ class P3DTrackModel(nn.Module):
         out["feat"] = feat
         return out
 
-    def centers_at(self, feat: torch.Tensor, index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """3DRL at flat feature-map indices (B,K) -> centres (B,K,3), log sigma^2 (B,K)."""
+    def centers_at(self, out: dict[str, torch.Tensor], index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """3DRL at flat feature-map indices (B,K) of the forward's output -> centres (B,K,3), log sigma^2 (B,K)."""
         assert self.rep3d is not None
+        feat = out["feat"]
         h, w = feat.shape[2:]
         uv = torch.stack([(index % w).to(feat.dtype) / w, (index // w).to(feat.dtype) / h], -1)
-        return self.rep3d(gather(feat, index), uv)
+        return self.rep3d(gather(feat, index), uv, gather(out["ltrb"], index).to(feat.dtype))
 
     def normalise(self, images: torch.Tensor) -> torch.Tensor:
         """uint8-range (B,3,H,W) -> normalised float."""
@@ -123,7 +124,7 @@ class P3DTrackModel(nn.Module):
         boxes[:, 1::2] = boxes[:, 1::2].clamp(0, height)
         centers = feat3d = None
         if self.rep3d is not None:
-            c, _ = self.centers_at(out["feat"], det["index"][None])
+            c, _ = self.centers_at(out, det["index"][None])
             centers = c[0].cpu().numpy()
             feat3d = self.rep3d.encode(c[0]).cpu().numpy()
         embeddings = self.embed(x[0], boxes).cpu().numpy()

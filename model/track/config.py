@@ -26,6 +26,7 @@ class TrackerConfig:
     use_gnn: bool = True  # learned association (GNN + matching) when a model is given
     use_3d: bool = True  # the 3D representation term of the similarity
     motion: Motion = "kf3d"  # motion gate: none, a 2D box Kalman filter, or the 3D Kalman filter
+    box_gate: bool = False  # with kf3d, the 2D box filter gates too (for noisy monocular depth; see "kitti-mono")
     # 3D Kalman filter, metres and frames
     meas_std: float = 0.3  # noise of a measured centre across the line of sight
     meas_depth_rel: float = 0.02  # extra noise along the line of sight, per metre of depth
@@ -53,6 +54,9 @@ PRESETS: dict[str, TrackerConfig] = {
     "default": TrackerConfig(),
     # KITTI runs at 10 Hz, and cars accelerate gently: less process noise per frame.
     "kitti": TrackerConfig(alpha=0.3, high_score=0.2, accel_std=0.05),
+    # KITTI with centres from one camera (the P3DTrack network): depth errors of ~10 % let the 3D gate
+    # pass the next parked car in a row, so the box filter gates as well (with LiDAR centres it only hurts).
+    "kitti-mono": TrackerConfig(alpha=0.3, high_score=0.2, accel_std=0.05, box_gate=True),
 }
 
 # The paper's ablation rows (Tables 2, 3 and 5), as changes to a preset.

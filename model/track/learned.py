@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from model.track.config import TrackerConfig
-from model.track.scoring import PairGeometry, PairScores, track_appearance_similarity
+from model.track.scoring import PairGeometry, PairScores, position_similarity, track_appearance_similarity
 from model.types import Detections
 
 if TYPE_CHECKING:
@@ -39,10 +39,7 @@ class LearnedScorer:
             if known.any():
                 track_3d[known] = encode_3d(self.model, geometry.predicted_cam[known])
         result = association_scores(self.model, ObjectFeatures(np.stack([t.embedding for t in tracks]), track_3d),
-                                    ObjectFeatures(dets.embeddings, dets.feat3d if with_3d else None))
+                                    ObjectFeatures(dets.embeddings, dets.feat3d if with_3d else None), config.use_gnn)
         gate = track_appearance_similarity(tracks, dets)
         appearance = np.clip(result.matching if config.use_gnn else result.appearance_sim, 0.0, 1.0)
-        sim3d = None
-        if with_3d and result.sim3d is not None:
-            sim3d = np.where(known[:, None], np.clip(result.sim3d, 0.0, 1.0), np.nan)
-        return PairScores(appearance, sim3d, gate)
+        return PairScores(appearance, position_similarity(geometry, config) if with_3d else None, gate)

@@ -52,21 +52,22 @@ def cosine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a @ b.T
 
 
-@dataclass
 class GeometricScorer:
     """Cosine similarity of embeddings, and a 3D similarity exp(-(d^2 + spread) / (2 * scale)): the Gaussian
     likelihood of the detection's centre under the tracklet's prediction, relative to a perfectly predicted
     tracklet. Far centres score low, and so do long-lost tracklets whose prediction has spread out."""
 
-    sim3d_scale: float = 3.0
-
     def scores(self, tracks: list[Tracklet], dets: Detections, geometry: PairGeometry,
                config: TrackerConfig) -> PairScores:
         appearance = track_appearance_similarity(tracks, dets)
-        sim3d = None
-        if config.use_3d and geometry.d2_3d is not None:
-            sim3d = np.exp(-0.5 * (geometry.d2_3d + geometry.spread[:, None]) / self.sim3d_scale)
-        return PairScores(appearance, sim3d, appearance)
+        return PairScores(appearance, position_similarity(geometry, config), appearance)
+
+
+def position_similarity(geometry: PairGeometry, config: TrackerConfig) -> np.ndarray | None:
+    """exp(-(d^2 + spread) / (2 * sim3d_scale)) of every pair, None without 3D (or with the 3D term off)."""
+    if not config.use_3d or geometry.d2_3d is None:
+        return None
+    return np.exp(-0.5 * (geometry.d2_3d + geometry.spread[:, None]) / config.sim3d_scale)
 
 
 def track_appearance_similarity(tracks: list[Tracklet], dets: Detections) -> np.ndarray | None:

@@ -68,7 +68,7 @@ class Tracker:
 
     def __init__(self, config: TrackerConfig | None = None, scorer: Scorer | None = None):
         self.config = config or TrackerConfig()
-        self.scorer = scorer or GeometricScorer(self.config.sim3d_scale)
+        self.scorer = scorer or GeometricScorer()
         self.gate3d = float(chi2.ppf(self.config.gate_prob, 3))
         self.gate2d = float(chi2.ppf(self.config.gate_prob, 4))
         self.q3d = white_noise_q(self.config.accel_std)
@@ -137,7 +137,7 @@ class Tracker:
         allowed = appearance_ok.copy()
         if cfg.motion == "kf3d" and geometry.d2_3d is not None:
             allowed &= ~(geometry.d2_3d > self.gate3d)
-        elif cfg.motion == "kf2d":
+        if cfg.motion == "kf2d" or (cfg.motion == "kf3d" and cfg.box_gate):
             diff = box_to_xyah(dets.boxes.astype(np.float64))[None] - self.kfbox.x[:, None]
             allowed &= (diff**2 / self.sbox[:, None]).sum(axis=2) <= self.gate2d
         if appearance is None and sim3d is None:
@@ -226,7 +226,7 @@ class Tracker:
         if self.box_filter is None:
             # The box filter predicts boxes for the IoU similarity and the 2D motion gate; with 3D centres
             # the IoU stage only sees tracklets matched a frame ago, whose last box serves as well.
-            self.box_filter = cfg.motion == "kf2d" or dets.centers is None
+            self.box_filter = cfg.motion == "kf2d" or dets.centers is None or cfg.box_gate
         centers = self._measurements(dets, world_from_camera)
         self._predict(world_from_camera)
         matches, new = self._associate(dets, centers, world_from_camera)

@@ -50,7 +50,7 @@ class TrainConfig:
     num_workers: int = 0
     seed: int = 0
     checkpoint_every: int = 500  # steps
-    net: str = "full"  # NetConfig preset: full | tiny
+    net: str = "full"  # NetConfig preset: full | small | tiny
 
     def __post_init__(self) -> None:
         unknown = [s for s in self.stages if s not in STAGES]
@@ -60,8 +60,10 @@ class TrainConfig:
             raise ValueError("batch_size, max_objects and pair_gap must be at least 1")
         if self.input_size[0] % 32 or self.input_size[1] % 32:
             raise ValueError(f"input_size {self.input_size} must be multiples of 32 (the backbone's stride)")
-        if self.net not in ("full", "tiny"):
-            raise ValueError(f"net preset must be 'full' or 'tiny', got {self.net!r}")
+        from model.nets.config import NET_PRESETS
+
+        if self.net not in NET_PRESETS:
+            raise ValueError(f"net preset must be one of {', '.join(NET_PRESETS)}, got {self.net!r}")
 
     def epochs(self, stage: str) -> int:
         return getattr(self, f"epochs_{stage}")

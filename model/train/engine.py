@@ -271,7 +271,7 @@ def train(clips: list[TrainClip], cfg: TrainConfig, out_dir: str | Path, *, net_
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     rt = runtime(cfg)
-    net = net_config or (NetConfig.tiny() if cfg.net == "tiny" else NetConfig.full())
+    net = net_config or NetConfig.preset(cfg.net)
     resume_state = None
     if resume and (out_dir / "checkpoint.pt").is_file():
         resume_state = read_checkpoint(out_dir / "checkpoint.pt")

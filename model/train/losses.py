@@ -61,7 +61,7 @@ class P3DTrackLoss(nn.Module):
         weights = {"heatmap": cfg.w_heatmap, "box": cfg.w_box, "offset": cfg.w_offset, "depth": cfg.w_depth}
         centers = None
         if stage in ("3drl", "assoc") and model.rep3d is not None:
-            centers, logvar = model.centers_at(out["feat"], ind)
+            centers, logvar = model.centers_at(out, ind)
             parts["3d"] = uncertain_l1(centers, batch["c3d"], logvar, c3d_mask)
             weights["3d"] = cfg.w_3d
         if stage == "assoc":

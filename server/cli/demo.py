@@ -7,12 +7,12 @@ from pathlib import Path
 import typer
 
 EXPECTED_QUALITY = (
-    "What to expect at this budget (about 11 minutes on 2 CPU cores, the narrow network trained from\n"
+    "What to expect at this budget (7-11 minutes on 2 CPU cores, the narrow network trained from\n"
     "scratch on 4 clips of 40 frames): on the held-out clip HOTA about 0.3, MOTA about 0.3, IDF1 about\n"
-    "0.4 (measured: 0.31 / 0.32 / 0.43, 20 ID switches), and learned 3D centres still far from the\n"
-    "truth (AbsRel about 0.6; the SfM pseudo labels they learn from are at 0.06-0.08). The SfM labeller\n"
-    "covers about a third of the static cars at this resolution. Longer schedules, more clips, 1242x375\n"
-    "frames and `--net full` (the paper's DLA-34, which needs a GPU) raise all of these: see bench/README.md."
+    "0.45 (measured: 0.33 / 0.29 / 0.46, 15 ID switches) and learned 3D centres at AbsRel about 0.18\n"
+    "(delta<1.25 0.72). The SfM labeller covers about a third of the tracks at this resolution. The\n"
+    "`small` network of `make checkpoint` (40 CPU-minutes) reaches HOTA 0.55 on held-out clips; the\n"
+    "paper's margins need `--net full` and its schedule on a GPU: see bench/README.md."
 )
 
 

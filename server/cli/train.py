@@ -40,7 +40,7 @@ def register(app: typer.Typer) -> None:
             typer.echo("error: one --pseudo file serves one --seq; pass a folder of SEQ.txt files", err=True)
             raise typer.Exit(2)
         names = tuple(c.strip() for c in classes.split(",") if c.strip())
-        net = (NetConfig.tiny if cfg.net == "tiny" else NetConfig.full)(classes=names)
+        net = NetConfig.preset(cfg.net, classes=names)
         try:
             clips = [clip_from_kitti(root, s, net.classes, None if pseudo is None else
                                      (pseudo / f"{s}.txt" if pseudo.is_dir() else pseudo)) for s in seq]

@@ -37,7 +37,7 @@ def test_tiny_forward_shapes() -> None:
     assert out["ltrb"].shape == (2, 4, 16, 48) and out["offset"].shape == (2, 2, 16, 48)
     assert out["depth"].shape == out["depth_logvar"].shape == (2, 1, 16, 48)
     assert out["feat"].shape == (2, cfg.channels[2], 16, 48)
-    centers, logvar = model.centers_at(out["feat"], torch.tensor([[0, 5, 700]] * 2))
+    centers, logvar = model.centers_at(out, torch.tensor([[0, 5, 700]] * 2))
     assert centers.shape == (2, 3, 3) and logvar.shape == (2, 3)
 
 
@@ -61,14 +61,17 @@ def test_association_scores_shapes_and_cap() -> None:
     tracks = ObjectFeatures(rng.normal(size=(2, 16)), encode_3d(model, rng.normal(size=(2, 3))))
     dets = ObjectFeatures(rng.normal(size=(3, 16)), encode_3d(model, rng.normal(size=(3, 3))))
     scores = association_scores(model, tracks, dets)
-    assert scores.appearance_sim.shape == scores.sim3d.shape == scores.matching.shape == (2, 3)
+    assert scores.appearance_sim.shape == scores.matching.shape == (2, 3)
     assert (scores.matching >= 0).all() and (scores.matching.sum(1) <= 1 + 1e-5).all()
     big = ObjectFeatures(rng.normal(size=(4, 16)), encode_3d(model, rng.normal(size=(4, 3))))
     hard = association_scores(model, tracks, big).matching  # 2 x 4 > cap 6: linear assignment
     assert set(np.unique(hard)) <= {0.0, 1.0} and (hard.sum(1) <= 1).all()
     no_3d = association_scores(model, ObjectFeatures(tracks.appearance, None), dets)  # no predicted centres
-    assert no_3d.sim3d is None and no_3d.matching.shape == (2, 3)
+    assert no_3d.matching.shape == (2, 3) and not np.allclose(no_3d.matching, scores.matching)
     np.testing.assert_allclose(no_3d.appearance_sim, scores.appearance_sim)
+    unmatched = association_scores(model, tracks, dets, match=False)  # what the tracker asks without the GNN
+    assert unmatched.matching is None
+    np.testing.assert_allclose(unmatched.appearance_sim, scores.appearance_sim)
 
 
 def test_gnn_layer_follows_its_equations() -> None:

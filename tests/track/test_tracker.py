@@ -200,3 +200,14 @@ def test_batched_kalman_filters_match_filterpy():
     np.testing.assert_allclose(ours.P[0], ref.P, atol=1e-9)
     np.testing.assert_allclose(box.s[0, 0], ref_box.x[:4], atol=1e-9)
     np.testing.assert_allclose(box.s[0, 1], ref_box.x[4:], atol=1e-9)
+
+
+@pytest.mark.parametrize("box_gate", [False, True])
+def test_box_gate_keeps_a_different_box_at_a_nearby_depth_from_taking_over_a_track(box_gate: bool):
+    """Object A leaves; B appears 1 m behind it (inside the 3D gate, as a noisy monocular depth allows) with
+    a box half the size, 110 px away. The 3D gate alone lets B continue A's track; the box gate does not."""
+    scene = {f: dets([box_at(450)], centers=[[0.0, 0.0, 20.0]]) for f in range(10)}
+    scene.update({f: dets([box_at(560, 30.0)], centers=[[0.5, 0.0, 21.0]]) for f in range(10, 14)})
+    states, _ = track_sequence(Tracker(make_config("default", box_gate=box_gate, min_hits=1)), scene, 14)
+    ids = {s.frame: s.track_id for s in states}
+    assert (ids[13] != ids[0]) == box_gate

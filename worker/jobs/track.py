@@ -22,7 +22,7 @@ KIND = "track"
 class Params(BaseModel):
     clip_id: int
     model_version_id: int
-    preset: str = Field("default", description="tracker preset: default or kitti")
+    preset: str = Field("default", description="tracker preset: default, kitti or kitti-mono")
     ablation: str | None = Field(None, description="one of the paper's ablation rows")
     settings: dict[str, Any] = Field(default_factory=dict, description="tracker settings overriding the preset")
 

@@ -26,7 +26,7 @@ class Params(BaseModel):
     pseudolabel_job_ids: list[int | None] | None = Field(
         None, description="per clip, the pseudolabel job whose labels to use; default: each clip's latest")
     name: str = Field("p3dtrack", min_length=1, max_length=200)
-    net: Literal["full", "tiny"] = "full"
+    net: Literal["full", "small", "tiny"] = Field("full", description="network preset (NetConfig.preset)")
     classes: list[str] = Field(["Car", "Pedestrian", "Cyclist"], min_length=1,
                                description="annotation classes the detector learns")
     stages: list[Literal["reid", "det", "3drl", "assoc"]] = ["reid", "det", "3drl", "assoc"]
@@ -58,15 +58,16 @@ def run(ctx: JobContext, params: Params) -> dict:
     from model.nets import NetConfig
     from model.train import TrainConfig, clip_from_kitti, train
     from server.db.models import ModelVersion
+    from server.model_versions import register_model
 
     base = TrainConfig.tiny() if params.net == "tiny" else TrainConfig()
     try:
-        cfg = TrainConfig.from_dict({**base.to_dict(), **params.overrides, "stages": params.stages})
+        cfg = TrainConfig.from_dict({**base.to_dict(), **params.overrides, "stages": params.stages, "net": params.net})
     except (TypeError, ValueError) as exc:
         raise JobFailed(f"bad training options: {exc}") from exc
     if params.pseudolabel_job_ids is not None and len(params.pseudolabel_job_ids) != len(params.clip_ids):
         raise JobFailed("pseudolabel_job_ids must name one job (or null) per clip")
-    net = (NetConfig.tiny if cfg.net == "tiny" else NetConfig.full)(classes=tuple(params.classes))
+    net = NetConfig.preset(cfg.net, classes=tuple(params.classes))
 
     ctx.progress(0.0, "materialize")
     clips = []
@@ -115,14 +116,9 @@ def run(ctx: JobContext, params: Params) -> dict:
 
     ctx.progress(0.96, "register")
     with ctx.session() as session:
-        mv = ModelVersion(team_id=ctx.team_id, name=params.name, checkpoint_key="", job_id=ctx.job_id,
-                          config={"net": net.to_dict(), "train": cfg.to_dict(), "clip_ids": params.clip_ids},
-                          metrics={"steps": result.steps, "losses": result.metrics})
-        session.add(mv)
-        session.flush()
-        mv.checkpoint_key = f"models/{mv.id}/checkpoint.pt"
-        ctx.storage.put_file(mv.checkpoint_key, result.checkpoint)
-        ctx.storage.put_file(f"models/{mv.id}/log.jsonl", out_dir / "log.jsonl")
+        mv = register_model(session, ctx.storage, ctx.team_id, params.name, result.checkpoint,
+                            {"net": net.to_dict(), "train": cfg.to_dict(), "clip_ids": params.clip_ids},
+                            {"steps": result.steps, "losses": result.metrics}, ctx.job_id, out_dir / "log.jsonl")
         model_id, checkpoint_key = mv.id, mv.checkpoint_key
     ctx.storage.delete_prefix(resume_prefix(ctx.job_id))
     ctx.progress(1.0, "done")

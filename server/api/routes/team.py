@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, status
+import tempfile
+from pathlib import Path
+from typing import Annotated
+
+from fastapi import APIRouter, File, Form, UploadFile, status
 from fastapi.responses import Response
 from pydantic import BaseModel
 from sqlalchemy import select
 
-from server.api.deps import SessionDep, StorageDep, TeamDep, owned
+from server.api.deps import SessionDep, SettingsDep, StorageDep, TeamDep, owned
 from server.api.schemas import ModelVersionOut, TeamOut
 from server.auth import issue_key
 from server.db.models import ModelVersion
+from server.model_versions import import_checkpoint
 
 router = APIRouter(prefix="/v1", tags=["team"])
 
@@ -36,6 +41,19 @@ def new_key(session: SessionDep, team: TeamDep) -> KeyOut:
 def list_models(session: SessionDep, team: TeamDep) -> list[ModelVersion]:
     return list(session.scalars(select(ModelVersion).where(ModelVersion.team_id == team.id)
                                 .order_by(ModelVersion.id.desc())))
+
+
+@router.post("/models", status_code=status.HTTP_201_CREATED, response_model=ModelVersionOut, tags=["models"])
+def upload_model(session: SessionDep, team: TeamDep, storage: StorageDep, settings: SettingsDep,
+                 file: Annotated[UploadFile, File(description="a P3DTrack checkpoint (model.pt)")],
+                 name: Annotated[str, Form(min_length=1, max_length=200)]) -> ModelVersion:
+    """Bring a checkpoint trained elsewhere (e.g. `make checkpoint`); it is loaded once to check it first."""
+    from server.api.routes.clips import save_upload
+
+    with tempfile.TemporaryDirectory(prefix="p3d-model-") as tmp:
+        version = import_checkpoint(session, storage, team.id, name, save_upload(file, Path(tmp), settings))
+    session.commit()
+    return version
 
 
 @router.get("/models/{model_id}", response_model=ModelVersionOut, tags=["models"])

@@ -1,0 +1,110 @@
+"""The paper's ablations (Tables 2-5) with learned weights, on generated `kitti-like` clips held out from training.
+
+The checkpoint comes from `make checkpoint` (`python -m model.train.synthetic`). The held-out clips
+use seeds no training clip used; they are pseudo-labelled with SfM too, so the network's 3D centres
+can be compared with the labels it would have learned from, against the true 3D box centres. The
+network detects every frame once and every row re-links the same detections (the rows differ in
+association only; tracker preset `kitti-mono`). Scored with TrackEval's Kitti2DBox (class car) and py-motmetrics.
+
+    .venv/bin/python bench/learned_tracking.py [--checkpoint checkpoints/kitti-like/train/model.pt]
+        [--compare NAME=CKPT ...] [--rows baseline +3d ...] [--clips 4] [--frames 100]
+
+`--compare` adds the "+3d" row and the depth of other checkpoints on the same clips (Table 4: the
+3D representation learned from other 3D supervision, e.g. `make checkpoint LABELS=truth`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from model.nets import load_model
+from model.track import ABLATIONS, make_config
+from model.track.evaluation import depth_scores, load_eval_clips, tracking_scores
+from model.train.synthetic import SyntheticRecipe, clip_root, pseudolabel, synthesise
+
+TARGETS = {"IDF1": 0.016, "MOTA": 0.011}  # the paper's margins of P3DTrack over its baseline (KITTI)
+PAPER_DEPTH = {"network": 0.049, "sfm_labels": 0.112}  # AbsRel on KITTI
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoint", type=Path, default=Path("checkpoints/kitti-like/train/model.pt"))
+    parser.add_argument("--compare", nargs="*", default=[], metavar="NAME=CKPT")
+    parser.add_argument("--rows", nargs="*", default=list(ABLATIONS), help="ablation rows of the main checkpoint "
+                        "(baseline and +3d are always run: the targets compare them)")
+    parser.add_argument("--match-cap", type=int, default=400,
+                        help="largest QP (tracks x detections) solved per frame; above it the GNN affinity goes to "
+                             "linear assignment, as the model does above its own cap (1600): on the CPU a QP of "
+                             "1000+ variables costs about a second a frame")
+    parser.add_argument("--clips", type=int, default=4)
+    parser.add_argument("--frames", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=500)
+    parser.add_argument("--work", type=Path, default=Path("bench/out/learned_tracking"))
+    args = parser.parse_args()
+    if not args.checkpoint.is_file():
+        sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about an hour on 2 CPU cores)")
+    import torch
+    from tabulate import tabulate
+
+    torch.set_num_threads(2)
+    recipe = SyntheticRecipe(train_clips=0, heldout_clips=args.clips, frames=args.frames, seed=args.seed)
+    synthesise(args.work, recipe, print)
+    pseudolabel(args.work, recipe, print)
+    _, names = recipe.clip_names()
+    sources = [(clip_root(args.work, n), n, args.work / "pseudo" / n / "labels.txt") for n in names]
+    checkpoints = {"P3DTrack": args.checkpoint, **dict(c.split("=", 1) for c in args.compare)}
+    results: dict[str, dict] = {}
+    for label, path in checkpoints.items():
+        model = load_model(path)
+        model.association.cap = min(model.association.cap, args.match_cap)
+        clips = load_eval_clips(sources, model)
+        rows = dict.fromkeys(["baseline", *args.rows, "+3d"]) if label == "P3DTrack" else ("+3d",)
+        tracking = {}
+        for row in rows:
+            tracking[row] = tracking_scores(clips, model, make_config("kitti-mono", row))
+            print(f"{label} {row}: HOTA {100 * tracking[row]['HOTA']:.2f}", flush=True)
+        results[label] = {"tracking": tracking, "depth": depth_scores(clips)}
+    (args.work / "results.json").write_text(json.dumps(results, indent=2))
+
+    frames = args.clips * args.frames
+    print(f"\n{args.clips} held-out kitti-like clips x {args.frames} frames ({frames} frames, "
+          f"{recipe.width}x{recipe.height}), class car, checkpoint {args.checkpoint}, QP cap {args.match_cap}")
+    table = [[f"{label} {row}", *(100 * m[k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")), int(m["IDSW"])]
+             for label, r in results.items() for row, m in r["tracking"].items()]
+    print(tabulate(table, headers=["row", "HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW"], floatfmt=".2f"))
+
+    depth_rows = []
+    for label, r in results.items():
+        for name, parts in r["depth"].items():
+            if label != "P3DTrack" and name == "sfm_labels":
+                continue
+            for part in ("all", "static", "moving"):
+                m = parts.get(part)
+                if m and m["count"]:
+                    depth_rows.append([f"{label} {name}", part, m["count"], m["abs_rel"], m["sq_rel"], m["rmse"],
+                                       m["delta1"], m["delta2"]])
+    print("\ndepth of the 3D centres against the true box centres (depth <= 75 m)")
+    print(tabulate(depth_rows, headers=["source", "objects", "count", "AbsRel", "SqRel", "RMSE", "d<1.25", "d<1.25^2"],
+                   floatfmt=".3f"))
+
+    t = results["P3DTrack"]["tracking"]
+    full, base = t["+3d"], t["baseline"]
+    print("\ntargets (issue 9): full P3DTrack (+3d) against the baseline without the 3D representation")
+    for key, margin in TARGETS.items():
+        gain = full[key] - base[key]
+        print(f"  {key}: {100 * full[key]:.2f} vs {100 * base[key]:.2f}, gain {100 * gain:+.2f} "
+              f"(target >= +{100 * margin:.1f}: {'ok' if gain >= margin else 'MISS'})")
+    print(f"  IDSW: {full['IDSW']:.0f} vs {base['IDSW']:.0f} ({'ok' if full['IDSW'] < base['IDSW'] else 'MISS'})")
+    d = results["P3DTrack"]["depth"]
+    net, paired, sfm = (d[k]["all"]["abs_rel"] for k in ("network", "network_on_sfm_labelled", "sfm_labels"))
+    print(f"  3D AbsRel: network {net:.3f} (on the SfM-labelled objects {paired:.3f}) vs SfM labels {sfm:.3f} "
+          f"({'ok' if paired < sfm else 'MISS'}; paper {PAPER_DEPTH['network']} vs {PAPER_DEPTH['sfm_labels']})")
+
+
+if __name__ == "__main__":
+    main()

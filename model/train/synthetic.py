@@ -1,0 +1,177 @@
+"""A P3DTrack checkpoint trained on generated `kitti-like` clips, with this library alone (no service).
+
+    synthesise -> pseudo-label (SfM) -> train -> evaluate on held-out clips
+
+    .venv/bin/python -m model.train.synthetic --out checkpoints/kitti-like      (`make checkpoint`)
+
+Stages compose through files in OUT and a stage whose output exists is skipped, so an interrupted
+run continues where it stopped (training resumes from its own checkpoint):
+
+    OUT/clips/NNNN/training/...      KITTI layout: images, labels, calib, poses (held-out clips too)
+    OUT/pseudo/NNNN/labels.txt       SfM pseudo labels (+ points.ply, report.json) of every clip
+    OUT/train/model.pt               the checkpoint (+ log.jsonl); `load_model` reads it
+    OUT/metrics.json                 the recipe, the training losses and the held-out evaluation
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+RECIPE_COMMAND = ".venv/bin/python -m model.train.synthetic --out {out} --labels {labels}"
+
+
+@dataclass
+class SyntheticRecipe:
+    """Clips and schedule; the defaults train the `small` network in about an hour on one CPU core."""
+
+    train_clips: int = 8
+    heldout_clips: int = 2
+    frames: int = 60
+    width: int = 624
+    height: int = 188
+    seed: int = 100  # clip i uses seed + i: other seeds than the demo's and the benchmarks'
+    net: str = "small"
+    labels: str = "sfm"  # 3D supervision: "sfm" pseudo labels (the method), or "truth" (every object's true centre)
+    train: dict[str, Any] = field(default_factory=lambda: {
+        "batch_size": 4, "input_size": [192, 640], "lr": 1e-3, "reid_lr": 1e-3, "warmup_iters": 100,
+        "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 8, "epochs_3drl": 4, "epochs_assoc": 2,
+        "reid_max_crops_per_track": 8, "max_objects": 24, "checkpoint_every": 100,
+    })
+
+    def __post_init__(self) -> None:
+        if self.labels not in ("sfm", "truth"):
+            raise ValueError(f"labels must be 'sfm' or 'truth', got {self.labels!r}")
+
+    def all_clips(self) -> list[str]:
+        """Sequence names: the training clips first, then the held-out ones."""
+        return [f"{i:04d}" for i in range(self.train_clips + self.heldout_clips)]
+
+    def clip_names(self) -> tuple[list[str], list[str]]:
+        names = self.all_clips()
+        return names[:self.train_clips], names[self.train_clips:]
+
+
+def clip_root(out: Path, name: str) -> Path:
+    return out / "clips" / name / "training"
+
+
+def synthesise(out: Path, recipe: SyntheticRecipe, say: Any) -> None:
+    from model.synth import generate, preset
+
+    for index, name in enumerate(recipe.all_clips()):
+        if (clip_root(out, name) / "label_02" / f"{name}.txt").is_file():
+            continue
+        say(f"synthesise clip {name}")
+        generate(preset("kitti-like", seq=name, frames=recipe.frames, width=recipe.width, height=recipe.height,
+                        seed=recipe.seed + index, write_video=False, write_mot=False, write_instances=False),
+                 out / "clips" / name)
+
+
+def pseudolabel(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, dict[str, Any]]:
+    """SfM labels of every clip (the held-out ones too: the benchmark compares them with the network)."""
+    from model.formats.kitti import load_sequence
+    from model.pseudolabel.clip import from_kitti
+    from model.pseudolabel.main import run
+
+    reports = {}
+    for name in recipe.all_clips():
+        folder = out / "pseudo" / name
+        if not (folder / "report.json").is_file():
+            say(f"pseudo-label clip {name}")
+            run(from_kitti(load_sequence(clip_root(out, name), name, require_labels=True)), folder)
+        report = json.loads((folder / "report.json").read_text())
+        reports[name] = {k: report[k] for k in ("points", "tracks", "tracks_labelled", "labels", "seconds_total")}
+    return reports
+
+
+def label_file(out: Path, name: str, labels: str) -> Path:
+    """The 3D supervision of one clip: its SfM labels, or the true centre of every object (written once)."""
+    if labels == "sfm":
+        return out / "pseudo" / name / "labels.txt"
+    from model.formats.kitti import load_sequence
+    from model.formats.pseudolabels import format_pseudo_labels
+
+    path = out / "truth" / f"{name}.txt"
+    if not path.is_file():
+        seq = load_sequence(clip_root(out, name), name, require_images=False, require_labels=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(format_pseudo_labels([(o.frame, o.track_id, *o.center_3d) for o in seq.labels
+                                              if o.has_3d and o.track_id >= 0]))
+    return path
+
+
+def train_network(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, Any]:
+    from model.nets import NetConfig
+    from model.train import TrainConfig, clip_from_kitti, train
+
+    final = out / "train" / "model.pt"
+    if final.is_file():
+        from model.nets import read_checkpoint
+
+        return {"steps": read_checkpoint(final)["step"], "losses": read_checkpoint(final).get("metrics", {})}
+    cfg = TrainConfig.from_dict({**TrainConfig().to_dict(), **recipe.train, "net": recipe.net})
+    net = NetConfig.preset(recipe.net)
+    names, _ = recipe.clip_names()
+    clips = [clip_from_kitti(clip_root(out, n), n, net.classes, label_file(out, n, recipe.labels)) for n in names]
+    last = [0.0]
+
+    def progress(fraction: float, stage: str) -> None:
+        if fraction - last[0] >= 0.01 or fraction >= 1.0:
+            last[0] = fraction
+            say(f"train {fraction:4.0%} {stage}")
+
+    result = train(clips, cfg, out / "train", net_config=net, resume=True, progress=progress)
+    (out / "train" / "checkpoint.pt").unlink(missing_ok=True)  # the resume state: model.pt is the result
+    return {"steps": result.steps, "losses": result.metrics}
+
+
+def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True) -> dict[str, Any]:
+    """Run (or finish) every stage; returns what OUT/metrics.json records."""
+    recipe = recipe or SyntheticRecipe()
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+
+    def say(message: str) -> None:
+        print(f"[{time.perf_counter() - start:7.0f} s] {message}", flush=True)
+
+    seconds: dict[str, float] = {}
+
+    def timed(stage: str, fn: Any) -> Any:
+        t0 = time.perf_counter()
+        result = fn(out, recipe, say)
+        seconds[stage] = round(time.perf_counter() - t0, 1)
+        return result
+
+    timed("synthesise", synthesise)
+    pseudo = timed("pseudolabel", pseudolabel)
+    trained = timed("train", train_network)
+    record: dict[str, Any] = {"command": RECIPE_COMMAND.format(out=out, labels=recipe.labels), "recipe": asdict(recipe),
+                              "pseudolabels": pseudo, "training": trained, "seconds": seconds}
+    if evaluate:
+        from model.nets import load_model
+        from model.track.evaluation import evaluate_clips, load_eval_clips
+
+        t0 = time.perf_counter()
+        _, heldout = recipe.clip_names()
+        model = load_model(out / "train" / "model.pt")
+        clips = load_eval_clips([(clip_root(out, n), n, out / "pseudo" / n / "labels.txt") for n in heldout], model)
+        record["heldout"] = evaluate_clips(clips, model, ("baseline", "+3d"))
+        seconds["evaluate"] = round(time.perf_counter() - t0, 1)
+    (out / "metrics.json").write_text(json.dumps(record, indent=2))
+    say(f"done: {out / 'train' / 'model.pt'}, metrics in {out / 'metrics.json'}")
+    return record
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("checkpoints/kitti-like"))
+    parser.add_argument("--labels", choices=["sfm", "truth"], default="sfm",
+                        help="3D supervision: SfM pseudo labels (the method) or the true centres (an upper bound)")
+    parser.add_argument("--no-eval", action="store_true", help="stop after training")
+    args = parser.parse_args()
+    main(args.out, SyntheticRecipe(labels=args.labels), evaluate=not args.no_eval)

@@ -1,0 +1,42 @@
+"""`python -m model.train.synthetic`: the checkpoint recipe, end to end at a toy size, and its resumption."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from model.formats.kitti import load_sequence
+from model.formats.pseudolabels import read_pseudo_labels
+from model.nets import load_model
+from model.train.synthetic import SyntheticRecipe, clip_root, label_file, main
+
+
+def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resumes(tmp_path: Path) -> None:
+    recipe = SyntheticRecipe(train_clips=1, heldout_clips=1, frames=12, width=624, height=188, net="tiny",
+                             train={"batch_size": 2, "input_size": [192, 640], "max_steps": 2, "warmup_iters": 1,
+                                    "max_objects": 8, "reid_ids_per_batch": 3, "reid_crops_per_id": 2})
+    record = main(tmp_path, recipe)
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved == json.loads(json.dumps(record))
+    assert saved["training"]["steps"] == 8  # 2 steps x 4 stages
+    assert set(saved["training"]["losses"]) == {"reid", "det", "3drl", "assoc"}
+    assert saved["pseudolabels"]["0000"]["labels"] > 0
+    assert set(saved["heldout"]["tracking"]) == {"baseline", "+3d"}
+    depth = saved["heldout"]["depth"]
+    assert depth["sfm_labels"]["all"]["count"] > 0
+    assert depth["network"]["all"]["count"] >= depth["network_on_sfm_labelled"]["all"]["count"]
+    model = load_model(tmp_path / "train" / "model.pt")
+    assert model.config.classes == ("Car", "Pedestrian", "Cyclist")
+
+    stamp = (tmp_path / "train" / "model.pt").stat().st_mtime_ns
+    again = main(tmp_path, recipe, evaluate=False)  # every stage's output is there: nothing is redone
+    assert (tmp_path / "train" / "model.pt").stat().st_mtime_ns == stamp
+    assert again["training"]["steps"] == 8 and "heldout" not in again
+    assert not (tmp_path / "train" / "checkpoint.pt").exists()  # the resume state goes once model.pt is there
+
+    truth_file = label_file(tmp_path, "0000", "truth")  # Table 4's upper bound: every object's true centre
+    seq = load_sequence(clip_root(tmp_path, "0000"), "0000", require_labels=True)
+    truth = read_pseudo_labels(truth_file, seq.num_frames)
+    objects = [o for o in seq.labels if o.has_3d and o.track_id >= 0]
+    assert len(truth) == len(objects) > saved["pseudolabels"]["0000"]["labels"]
+    assert all(abs(truth[(o.frame, o.track_id)] - o.center_3d).max() < 1e-3 for o in objects)

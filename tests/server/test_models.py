@@ -1,0 +1,71 @@
+"""Model versions brought from outside the service: `POST /v1/models` and `p3dtrack model import`."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+from typer.testing import CliRunner
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from model.nets import NetConfig, P3DTrackModel, save_checkpoint
+
+    return save_checkpoint(tmp_path_factory.mktemp("ckpt") / "model.pt", P3DTrackModel(NetConfig.tiny()), step=7,
+                           metrics={"det": {"total": 1.5}})
+
+
+def test_upload_registers_a_checkpoint_that_track_jobs_can_load(
+        api_client: TestClient, auth_headers: dict[str, str], make_team: Callable[[str], str], checkpoint: Path) -> None:
+    with checkpoint.open("rb") as f:
+        r = api_client.post("/v1/models", headers=auth_headers, files={"file": ("model.pt", f)}, data={"name": "mine"})
+    assert r.status_code == 201, r.text
+    version = r.json()
+    assert version["name"] == "mine" and version["metrics"]["steps"] == 7
+    assert version["config"]["net"]["channels"] == [4, 8, 16, 16, 32, 32] and version["config"]["imported"]
+    got = api_client.get(f"/v1/models/{version['id']}/checkpoint", headers=auth_headers)
+    assert got.content == checkpoint.read_bytes()
+    other = {"Authorization": f"Bearer {make_team('other')}"}
+    assert api_client.get(f"/v1/models/{version['id']}", headers=other).status_code == 404
+
+
+def test_a_file_that_is_not_a_checkpoint_is_refused_and_nothing_is_stored(
+        api_client: TestClient, auth_headers: dict[str, str], tmp_path: Path) -> None:
+    before = api_client.get("/v1/models", headers=auth_headers).json()
+    r = api_client.post("/v1/models", headers=auth_headers, files={"file": ("weights.pt", b"not a checkpoint")},
+                        data={"name": "bad"})
+    assert r.status_code == 422
+    assert r.json()["detail"]["file"] == "weights.pt" and "not a readable PyTorch checkpoint" in r.text
+    assert api_client.get("/v1/models", headers=auth_headers).json() == before
+
+
+def test_cli_import_records_the_recipe_metrics(embedded_env: object, checkpoint: Path, tmp_path: Path) -> None:
+    from server.auth import create_team
+    from server.cli import app
+    from server.db.session import session_scope
+
+    with session_scope() as session:
+        create_team(session, "lab")
+    metrics = tmp_path / "metrics.json"
+    metrics.write_text(json.dumps({"heldout": {"tracking": {"+3d": {"HOTA": 0.5}}}}))
+    runner = CliRunner()
+    result = runner.invoke(app, ["model", "import", str(checkpoint), "--team", "lab", "--name", "kitti-like",
+                                 "--metrics", str(metrics)])
+    assert result.exit_code == 0, result.output
+    listed = runner.invoke(app, ["model", "list", "--team", "lab"]).output
+    assert "kitti-like" in listed and "7 steps" in listed
+    from sqlalchemy import select
+
+    from server.db.models import ModelVersion
+
+    with session_scope() as session:
+        row = session.scalar(select(ModelVersion).where(ModelVersion.name == "kitti-like"))
+        assert row.metrics["recipe"]["heldout"]["tracking"]["+3d"]["HOTA"] == 0.5
+    bad = runner.invoke(app, ["model", "import", str(metrics), "--team", "lab", "--name", "x"])
+    assert bad.exit_code == 2 and "metrics.json" in bad.output
+    assert "no team named" in runner.invoke(app, ["model", "import", str(checkpoint), "--team", "nobody",
+                                                  "--name", "x"]).output

@@ -1,0 +1,57 @@
+"""The held-out evaluation: depth comparison and tracking rows, on a generated clip with known truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from model.formats.kitti import load_sequence
+from model.track.config import make_config
+from model.track.evaluation import EvalClip, depth_scores, tracking_scores
+from model.types import Detections
+
+
+@pytest.fixture(scope="module")
+def clip_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from model.synth import generate, preset
+
+    out = tmp_path_factory.mktemp("heldout")
+    generate(preset("kitti-like", frames=12, width=624, height=188, seed=3, write_video=False, write_mot=False,
+                    write_instances=False), out)
+    return out / "training"
+
+
+def truth_clip(root: Path, depth_scale: float, pseudo_scale: float) -> EvalClip:
+    """Detections that are the true boxes with true centres scaled in depth, and pseudo labels likewise."""
+    seq = load_sequence(root, "0000", require_labels=True)
+    by_frame = seq.labels_by_frame()
+    dets, pseudo = {}, {}
+    for frame in range(seq.num_frames):
+        objs = [o for o in by_frame.get(frame, []) if o.type == "Car" and o.has_3d]
+        centers = np.array([o.center_3d for o in objs]).reshape(-1, 3) * depth_scale
+        dets[frame] = Detections(np.array([o.bbox for o in objs]).reshape(-1, 4), np.ones(len(objs)),
+                                 centers=centers)
+        pseudo.update({(frame, o.track_id): np.asarray(o.center_3d) * pseudo_scale for o in objs[::2]})
+    return EvalClip(seq, dets, pseudo)
+
+
+def test_depth_scores_compare_network_and_sfm_on_the_same_truth(clip_root: Path) -> None:
+    scores = depth_scores([truth_clip(clip_root, depth_scale=1.0, pseudo_scale=1.1)])
+    net, on_labelled, sfm = scores["network"]["all"], scores["network_on_sfm_labelled"]["all"], scores["sfm_labels"]["all"]
+    assert net["count"] > on_labelled["count"] > 0
+    assert net["abs_rel"] == pytest.approx(0.0, abs=1e-6) and net["delta1"] == 1.0
+    assert sfm["abs_rel"] == pytest.approx(0.1, abs=1e-6)
+    assert sfm["count"] == on_labelled["count"]
+    biased = depth_scores([truth_clip(clip_root, depth_scale=0.5, pseudo_scale=1.0)])["network"]["all"]
+    assert biased["abs_rel"] == pytest.approx(0.5, abs=1e-6) and biased["delta1"] == 0.0
+
+
+def test_tracking_true_boxes_scores_near_perfect_and_rows_differ_only_in_association(clip_root: Path) -> None:
+    clip = truth_clip(clip_root, 1.0, 1.0)
+    full = tracking_scores([clip], None, make_config("kitti"))
+    assert full["MOTA"] > 0.9 and full["IDSW"] == 0 and full["HOTA"] > 0.8
+    shuffled = tracking_scores([clip], None, make_config("kitti"), dets_of=lambda c: {
+        f: d.subset(np.arange(len(d))[::-1]) for f, d in c.dets.items()})
+    assert shuffled["MOTA"] == pytest.approx(full["MOTA"])
