@@ -19,8 +19,8 @@ def checkpoint_summary(path: Path) -> dict[str, Any]:
     """The network configuration, steps and metrics a checkpoint records; FormatError when it is not one."""
     from model.nets import load_model, read_checkpoint
 
-    load_model(path)  # the whole check: format, version, configuration and every tensor's shape
     payload = read_checkpoint(path)
+    load_model(path, payload=payload)  # the whole check: format, version, configuration and every tensor's shape
     return {"net": payload["net_config"], "train": payload.get("train_config", {}).get("config", {}),
             "steps": payload["step"], "losses": payload.get("metrics", {})}
 

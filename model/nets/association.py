@@ -80,7 +80,7 @@ class ObjectFeatures:
 @dataclass
 class AssociationScores:
     appearance_sim: np.ndarray  # (T, D)
-    matching: np.ndarray | None  # (T, D) in 0..1; None when not asked for
+    matching: np.ndarray  # (T, D) in 0..1
 
 
 def encode_3d(model: P3DTrackModel, centers: np.ndarray) -> np.ndarray:
@@ -92,10 +92,8 @@ def encode_3d(model: P3DTrackModel, centers: np.ndarray) -> np.ndarray:
         return model.rep3d.encode(c).cpu().numpy()
 
 
-def association_scores(model: P3DTrackModel, tracks: ObjectFeatures, dets: ObjectFeatures,
-                       match: bool = True) -> AssociationScores:
-    """Similarities and (with `match`: the GNN and the graph-matching QP, the costly part) the learned
-    matching between T tracks and D detections.
+def association_scores(model: P3DTrackModel, tracks: ObjectFeatures, dets: ObjectFeatures) -> AssociationScores:
+    """Similarities and the learned matching between T tracks and D detections.
 
     A 3D model given no feat3d on one side (a track without a predicted centre, say) matches on
     zero 3D features there, i.e. on appearance alone. (The tracker's 3D term compares positions
@@ -114,9 +112,7 @@ def association_scores(model: P3DTrackModel, tracks: ObjectFeatures, dets: Objec
         d_3d = tensor(dets.feat3d) if dets.feat3d is not None else d_app.new_zeros(len(d_app), dim)
     with torch.no_grad():
         app = _cosine(t_app[None], d_app[None])[0].cpu().numpy()
-        if not match:
-            matching = None
-        elif len(t_app) == 0 or len(d_app) == 0:
+        if len(t_app) == 0 or len(d_app) == 0:
             matching = np.zeros((len(t_app), len(d_app)), np.float32)
         else:
             matching = model.association.match(object_features(t_app, t_3d), object_features(d_app, d_3d))

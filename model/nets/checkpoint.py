@@ -83,9 +83,10 @@ def load_state(path: str | Path, model: torch.nn.Module, state: dict[str, torch.
     model.load_state_dict(state)
 
 
-def load_model(path: str | Path, device: str | torch.device = "cpu") -> P3DTrackModel:
-    """The model a checkpoint describes, with its weights, in eval mode."""
-    payload = read_checkpoint(path)
+def load_model(path: str | Path, device: str | torch.device = "cpu", payload: dict | None = None) -> P3DTrackModel:
+    """The model a checkpoint describes, with its weights, in eval mode; `payload`: the file's
+    `read_checkpoint` dict, when the caller has read it already."""
+    payload = payload if payload is not None else read_checkpoint(path)
     try:
         config = NetConfig.from_dict(payload["net_config"])
     except (KeyError, TypeError) as exc:

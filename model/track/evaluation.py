@@ -9,7 +9,6 @@ pseudo labels of the same clips (the labels the network would have been trained 
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -26,8 +25,6 @@ if TYPE_CHECKING:
     from model.nets.model import P3DTrackModel
 
 TRACKING_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")
-# Detections a row's association sees: its own settings, or a substitute for the 3D centres.
-DetectionSource = Callable[["EvalClip"], dict[int, Detections]]
 
 
 @dataclass
@@ -54,8 +51,7 @@ def load_eval_clips(sources: list[tuple[Path, str, Path | None]], model: P3DTrac
     return clips
 
 
-def tracking_scores(clips: list[EvalClip], model: P3DTrackModel | None, config: TrackerConfig,
-                    dets_of: DetectionSource | None = None) -> dict[str, float]:
+def tracking_scores(clips: list[EvalClip], model: P3DTrackModel | None, config: TrackerConfig) -> dict[str, float]:
     """KITTI-protocol (class car) metrics of all clips together; `model` None: the geometric scorer."""
     from model.metrics.evaluate import evaluate
     from model.metrics.protocols import SequenceFiles
@@ -69,7 +65,7 @@ def tracking_scores(clips: list[EvalClip], model: P3DTrackModel | None, config: 
         files = []
         for clip in clips:
             seq = clip.seq
-            states, _ = track_sequence(tracker, dets_of(clip) if dets_of else clip.dets, seq.num_frames, seq.poses)
+            states, _ = track_sequence(tracker, clip.dets, seq.num_frames, seq.poses)
             result = Path(tmp) / f"{seq.name}.txt"
             result.write_text(format_tracks(states, "kitti", names))
             files.append(SequenceFiles(seq.name, seq.root / "label_02" / f"{seq.name}.txt", result, seq.num_frames))

@@ -1,9 +1,10 @@
 """The learned association scorer: the trained P3DTrack network's 3D features, GNN and matching.
 
 Tracklet features follow the paper: the averaged appearance embedding, and `encode_3d` of the
-Kalman-predicted centre (camera frame). The network returns the raw appearance similarity (gated
-at `appearance_gate`), the 3D-feature similarity and, after the cross-frame GNN, the graph
-matching's soft assignment, which replaces the raw appearance term when `use_gnn` is on.
+Kalman-predicted centre (camera frame). With `use_gnn`, the network's cross-frame GNN and graph
+matching turn them into a soft assignment that replaces the raw appearance term; without it the
+network is not called. The raw appearance similarity is always the gate (`appearance_gate`), and
+the 3D term is the Kalman position likelihood of `model.track.scoring`.
 """
 
 from __future__ import annotations
@@ -32,6 +33,10 @@ class LearnedScorer:
         if dets.embeddings is None or any(t.embedding is None for t in tracks):
             raise ValueError("the learned scorer needs appearance embeddings (detections from the P3DTrack model)")
         with_3d = config.use_3d and geometry.predicted_cam is not None and dets.feat3d is not None
+        gate = track_appearance_similarity(tracks, dets)
+        sim3d = position_similarity(geometry, config) if with_3d else None
+        if not config.use_gnn:  # the raw appearance similarity is the gate's: no network call
+            return PairScores(gate, sim3d, gate)
         track_3d = None
         if with_3d:
             known = ~np.isnan(geometry.predicted_cam[:, 0])
@@ -39,7 +44,5 @@ class LearnedScorer:
             if known.any():
                 track_3d[known] = encode_3d(self.model, geometry.predicted_cam[known])
         result = association_scores(self.model, ObjectFeatures(np.stack([t.embedding for t in tracks]), track_3d),
-                                    ObjectFeatures(dets.embeddings, dets.feat3d if with_3d else None), config.use_gnn)
-        gate = track_appearance_similarity(tracks, dets)
-        appearance = np.clip(result.matching if config.use_gnn else result.appearance_sim, 0.0, 1.0)
-        return PairScores(appearance, position_similarity(geometry, config) if with_3d else None, gate)
+                                    ObjectFeatures(dets.embeddings, dets.feat3d if with_3d else None))
+        return PairScores(np.clip(result.matching, 0.0, 1.0), sim3d, gate)

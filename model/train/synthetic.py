@@ -113,7 +113,8 @@ def train_network(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, Any
     if final.is_file():
         from model.nets import read_checkpoint
 
-        return {"steps": read_checkpoint(final)["step"], "losses": read_checkpoint(final).get("metrics", {})}
+        payload = read_checkpoint(final)
+        return {"steps": payload["step"], "losses": payload.get("metrics", {})}
     cfg = TrainConfig.from_dict({**TrainConfig().to_dict(), **recipe.train, "net": recipe.net})
     net = NetConfig.preset(recipe.net)
     names, _ = recipe.clip_names()

@@ -36,8 +36,7 @@ def register(app: typer.Typer) -> None:
                     raise typer.BadParameter(f"no team named {team!r}", param_hint="--team")
                 version = import_checkpoint(session, get_storage(), owner.id, name, checkpoint,
                                             {"recipe": extra} if extra else None)
-                session.flush()
-                version_id = version.id
+                version_id = version.id  # register_model flushed: the id is known
         except FormatError as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None

@@ -69,9 +69,6 @@ def test_association_scores_shapes_and_cap() -> None:
     no_3d = association_scores(model, ObjectFeatures(tracks.appearance, None), dets)  # no predicted centres
     assert no_3d.matching.shape == (2, 3) and not np.allclose(no_3d.matching, scores.matching)
     np.testing.assert_allclose(no_3d.appearance_sim, scores.appearance_sim)
-    unmatched = association_scores(model, tracks, dets, match=False)  # what the tracker asks without the GNN
-    assert unmatched.matching is None
-    np.testing.assert_allclose(unmatched.appearance_sim, scores.appearance_sim)
 
 
 def test_gnn_layer_follows_its_equations() -> None:

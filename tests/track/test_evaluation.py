@@ -52,6 +52,6 @@ def test_tracking_true_boxes_scores_near_perfect_and_rows_differ_only_in_associa
     clip = truth_clip(clip_root, 1.0, 1.0)
     full = tracking_scores([clip], None, make_config("kitti"))
     assert full["MOTA"] > 0.9 and full["IDSW"] == 0 and full["HOTA"] > 0.8
-    shuffled = tracking_scores([clip], None, make_config("kitti"), dets_of=lambda c: {
-        f: d.subset(np.arange(len(d))[::-1]) for f, d in c.dets.items()})
+    reordered = EvalClip(clip.seq, {f: d.subset(np.arange(len(d))[::-1]) for f, d in clip.dets.items()})
+    shuffled = tracking_scores([reordered], None, make_config("kitti"))
     assert shuffled["MOTA"] == pytest.approx(full["MOTA"])
