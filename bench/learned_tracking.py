@@ -10,7 +10,8 @@ association only; tracker preset `kitti-mono`). Scored with TrackEval's Kitti2DB
         [--compare NAME=CKPT ...] [--rows baseline +3d ...] [--clips 4] [--frames 100]
 
 `--compare` adds the "+3d" row and the depth of other checkpoints on the same clips (Table 4: the
-3D representation learned from other 3D supervision, e.g. `make checkpoint LABELS=truth`).
+3D representation learned from other 3D supervision, e.g. `make checkpoint LABELS=truth`). The depth
+table also scores the centres the full tracker's tracks carry (the network's, Kalman-filtered).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from model.nets import load_model
 from model.track import ABLATIONS, make_config
-from model.track.evaluation import depth_scores, load_eval_clips, tracking_scores
+from model.track.evaluation import depth_scores, load_eval_clips, score_tracks, track_clips
 from model.train.synthetic import SyntheticRecipe, clip_root, pseudolabel, synthesise
 
 TARGETS = {"IDF1": 0.016, "MOTA": 0.011}  # the paper's margins of P3DTrack over its baseline (KITTI)
@@ -47,7 +48,7 @@ def main() -> None:
     parser.add_argument("--work", type=Path, default=Path("bench/out/learned_tracking"))
     args = parser.parse_args()
     if not args.checkpoint.is_file():
-        sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about an hour on 2 CPU cores)")
+        sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about 30 minutes on 2 CPU cores)")
     import torch
     from tabulate import tabulate
 
@@ -64,11 +65,12 @@ def main() -> None:
         model.association.cap = min(model.association.cap, args.match_cap)
         clips = load_eval_clips(sources, model)
         rows = dict.fromkeys(["baseline", *args.rows, "+3d"]) if label == "P3DTrack" else ("+3d",)
-        tracking = {}
+        tracking, tracked = {}, {}
         for row in rows:
-            tracking[row] = tracking_scores(clips, model, make_config("kitti-mono", row))
+            tracked[row] = track_clips(clips, model, make_config("kitti-mono", row))
+            tracking[row] = score_tracks(clips, tracked[row], model)
             print(f"{label} {row}: HOTA {100 * tracking[row]['HOTA']:.2f}", flush=True)
-        results[label] = {"tracking": tracking, "depth": depth_scores(clips)}
+        results[label] = {"tracking": tracking, "depth": depth_scores(clips, tracked["+3d"])}
     (args.work / "results.json").write_text(json.dumps(results, indent=2))
 
     frames = args.clips * args.frames
@@ -104,6 +106,9 @@ def main() -> None:
     net, paired, sfm = (d[k]["all"]["abs_rel"] for k in ("network", "network_on_sfm_labelled", "sfm_labels"))
     print(f"  3D AbsRel: network {net:.3f} (on the SfM-labelled objects {paired:.3f}) vs SfM labels {sfm:.3f} "
           f"({'ok' if paired < sfm else 'MISS'}; paper {PAPER_DEPTH['network']} vs {PAPER_DEPTH['sfm_labels']})")
+    tracks = d["tracker_on_sfm_labelled"]["all"]["abs_rel"]
+    print(f"  (the full tracker's Kalman-filtered centres of the network's: {d['tracker']['all']['abs_rel']:.3f}, "
+          f"on the SfM-labelled objects {tracks:.3f})")
 
 
 if __name__ == "__main__":

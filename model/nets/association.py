@@ -59,14 +59,31 @@ class AssociationHead(nn.Module):
         return qp_match(vertex, a_t, a_d, self.eps, valid, tol=1e-8)
 
     @torch.no_grad()
-    def match(self, h_t: torch.Tensor, h_d: torch.Tensor) -> np.ndarray:
-        """One pair of frames (n,D), (m,D): the QP's soft assignment, or a hard one above the size cap."""
+    def match(self, h_t: torch.Tensor, h_d: torch.Tensor, allowed: np.ndarray | None = None) -> np.ndarray:
+        """One pair of frames (n,D), (m,D): the QP's soft assignment, or a hard one above the size cap.
+
+        `allowed` (n, m), the tracker's gates: the matching only sees the tracks and detections with an
+        allowed pair, and a gated pair's reward is made negative, so the assignment it returns is one the
+        tracker can take (without it, a track's mass can go to a gated pair and leave its true one at 0).
+        """
         n, m = len(h_t), len(h_d)
         valid = torch.ones(1, n, m, dtype=torch.bool, device=h_t.device)
         vertex, a_t, a_d = self.affinities(h_t[None], h_d[None], valid)
-        if n * m > self.cap:
-            return linear_assignment(vertex[0].double().cpu().numpy())
-        return qp_match(vertex, a_t, a_d, self.eps)[0].float().cpu().numpy()
+        out = np.zeros((n, m), np.float32)
+        rows, cols = np.arange(n), np.arange(m)
+        gated = np.zeros((n, m), bool)
+        if allowed is not None:
+            rows, cols = np.flatnonzero(allowed.any(axis=1)), np.flatnonzero(allowed.any(axis=0))
+            gated = ~allowed[np.ix_(rows, cols)]
+            vertex = vertex[:, rows][:, :, cols].masked_fill(torch.as_tensor(gated, device=vertex.device)[None],
+                                                             -(self.alpha.abs() + self.beta.abs() + 1))
+            a_t, a_d = a_t[:, rows][:, :, rows], a_d[:, cols][:, :, cols]
+        if len(rows) * len(cols) > self.cap:
+            x = linear_assignment(vertex[0].double().cpu().numpy())
+        else:
+            x = qp_match(vertex, a_t, a_d, self.eps)[0].float().cpu().numpy()
+        out[np.ix_(rows, cols)] = np.where(gated, 0.0, x)
+        return out
 
 
 @dataclass
@@ -92,8 +109,10 @@ def encode_3d(model: P3DTrackModel, centers: np.ndarray) -> np.ndarray:
         return model.rep3d.encode(c).cpu().numpy()
 
 
-def association_scores(model: P3DTrackModel, tracks: ObjectFeatures, dets: ObjectFeatures) -> AssociationScores:
-    """Similarities and the learned matching between T tracks and D detections.
+def association_scores(model: P3DTrackModel, tracks: ObjectFeatures, dets: ObjectFeatures,
+                       allowed: np.ndarray | None = None) -> AssociationScores:
+    """Similarities and the learned matching between T tracks and D detections (only among the
+    `allowed` pairs when given: the tracker's gates).
 
     A 3D model given no feat3d on one side (a track without a predicted centre, say) matches on
     zero 3D features there, i.e. on appearance alone. (The tracker's 3D term compares positions
@@ -115,5 +134,5 @@ def association_scores(model: P3DTrackModel, tracks: ObjectFeatures, dets: Objec
         if len(t_app) == 0 or len(d_app) == 0:
             matching = np.zeros((len(t_app), len(d_app)), np.float32)
         else:
-            matching = model.association.match(object_features(t_app, t_3d), object_features(d_app, d_3d))
+            matching = model.association.match(object_features(t_app, t_3d), object_features(d_app, d_3d), allowed)
     return AssociationScores(app, matching)

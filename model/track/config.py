@@ -55,8 +55,9 @@ PRESETS: dict[str, TrackerConfig] = {
     # KITTI runs at 10 Hz, and cars accelerate gently: less process noise per frame.
     "kitti": TrackerConfig(alpha=0.3, high_score=0.2, accel_std=0.05),
     # KITTI with centres from one camera (the P3DTrack network): depth errors of ~10 % let the 3D gate
-    # pass the next parked car in a row, so the box filter gates as well (with LiDAR centres it only hurts).
-    "kitti-mono": TrackerConfig(alpha=0.3, high_score=0.2, accel_std=0.05, box_gate=True),
+    # pass the next parked car in a row, so the box filter gates as well (with LiDAR centres it only hurts),
+    # and the centres' frame-to-frame jitter needs the default process noise (chosen on validation clips).
+    "kitti-mono": TrackerConfig(alpha=0.3, high_score=0.2, box_gate=True),
 }
 
 # The paper's ablation rows (Tables 2, 3 and 5), as changes to a preset.

@@ -3,7 +3,8 @@
 The network detects every frame once; each tracker row (a preset turned into one of the paper's
 ablation rows) then links the same detections, so the rows differ in association only. The 3D
 accuracy compares, against the centres of the true 3D boxes, the network's centres with the SfM
-pseudo labels of the same clips (the labels the network would have been trained on).
+pseudo labels of the same clips (the labels the network would have been trained on), and with the
+Kalman-filtered centres the tracks carry (what the viewers show).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from model.formats.kitti import KittiSequence, load_sequence
 from model.formats.pseudolabels import read_pseudo_labels
 from model.metrics.track_depth import match_to_truth, moving_objects, split_metrics
 from model.track.config import TrackerConfig, make_config
-from model.types import Detections
+from model.types import Detections, TrackState
 
 if TYPE_CHECKING:
     from model.nets.model import P3DTrackModel
@@ -51,21 +52,32 @@ def load_eval_clips(sources: list[tuple[Path, str, Path | None]], model: P3DTrac
     return clips
 
 
-def tracking_scores(clips: list[EvalClip], model: P3DTrackModel | None, config: TrackerConfig) -> dict[str, float]:
-    """KITTI-protocol (class car) metrics of all clips together; `model` None: the geometric scorer."""
-    from model.metrics.evaluate import evaluate
-    from model.metrics.protocols import SequenceFiles
-    from model.track.io import format_tracks
+def track_clips(clips: list[EvalClip], model: P3DTrackModel | None, config: TrackerConfig) -> list[list[TrackState]]:
+    """The tracker's output on every clip; `model` None: the geometric scorer."""
     from model.track.learned import LearnedScorer
     from model.track.tracker import Tracker, track_sequence
 
     tracker = Tracker(config, LearnedScorer(model) if model is not None else None)
+    return [track_sequence(tracker, clip.dets, clip.seq.num_frames, clip.seq.poses)[0] for clip in clips]
+
+
+def tracking_scores(clips: list[EvalClip], model: P3DTrackModel | None, config: TrackerConfig) -> dict[str, float]:
+    """KITTI-protocol (class car) metrics of all clips together; `model` None: the geometric scorer."""
+    return score_tracks(clips, track_clips(clips, model, config), model)
+
+
+def score_tracks(clips: list[EvalClip], tracked: list[list[TrackState]], model: P3DTrackModel | None = None
+                 ) -> dict[str, float]:
+    """KITTI-protocol (class car) metrics of the tracker's output on the clips (class names from `model`)."""
+    from model.metrics.evaluate import evaluate
+    from model.metrics.protocols import SequenceFiles
+    from model.track.io import format_tracks
+
     names = dict(enumerate(model.config.classes)) if model is not None else None
     with tempfile.TemporaryDirectory(prefix="p3d-heldout-") as tmp:
         files = []
-        for clip in clips:
+        for clip, states in zip(clips, tracked):
             seq = clip.seq
-            states, _ = track_sequence(tracker, clip.dets, seq.num_frames, seq.poses)
             result = Path(tmp) / f"{seq.name}.txt"
             result.write_text(format_tracks(states, "kitti", names))
             files.append(SequenceFiles(seq.name, seq.root / "label_02" / f"{seq.name}.txt", result, seq.num_frames))
@@ -73,31 +85,54 @@ def tracking_scores(clips: list[EvalClip], model: P3DTrackModel | None, config: 
     return {k: float(combined[k]) for k in TRACKING_KEYS}
 
 
-def depth_scores(clips: list[EvalClip]) -> dict[str, dict[str, dict[str, float]]]:
+def _centre_depths(clip: EvalClip, moving: set[int], boxes: dict[int, np.ndarray], centers: dict[int, np.ndarray]
+                   ) -> list[tuple[float, float, bool, bool]]:
+    """(predicted z, true z, moving, SfM-labelled) of every box matched to a true object."""
+    return [(float(centers[frame][row, 2]), obj.center_3d[2], obj.track_id in moving,
+             (frame, obj.track_id) in clip.pseudo) for frame, row, obj in match_to_truth(clip.seq.labels, boxes)]
+
+
+def _depth_of(name: str, rows: list[tuple[float, float, bool, bool]]) -> dict[str, dict[str, dict[str, float]]]:
+    """Depth metrics of one source on all its matched objects and on the (frame, track) pairs SfM labelled."""
+    a = np.array(rows, float).reshape(-1, 4)
+    labelled, moving = a[:, 3].astype(bool), a[:, 2].astype(bool)
+    return {name: split_metrics(a[:, 0], a[:, 1], moving),
+            f"{name}_on_sfm_labelled": split_metrics(a[labelled, 0], a[labelled, 1], moving[labelled])}
+
+
+def depth_scores(clips: list[EvalClip], tracked: list[list[TrackState]] | None = None
+                 ) -> dict[str, dict[str, dict[str, float]]]:
     """Depth metrics (all / static / moving) of the network's centres on every detection matched to a true
-    object, of the same restricted to the (frame, track) pairs SfM labelled, and of the SfM labels."""
-    net: list[tuple[float, float, bool, bool]] = []  # predicted z, true z, moving, SfM-labelled
+    object and on the (frame, track) pairs SfM labelled, of the SfM labels, and with `tracked` (the
+    tracker's output on the clips) of the tracks' Kalman-filtered centres likewise."""
+    net: list[tuple[float, float, bool, bool]] = []
+    tracks: list[tuple[float, float, bool, bool]] = []
     sfm: list[tuple[float, float, bool]] = []
-    for clip in clips:
+    for index, clip in enumerate(clips):
         seq = clip.seq
         moving = moving_objects(seq.labels, seq.poses) if seq.poses is not None else set()
-        boxes = {f: d.boxes for f, d in clip.dets.items() if d.centers is not None}
-        for frame, row, obj in match_to_truth(seq.labels, boxes):
-            net.append((float(clip.dets[frame].centers[row, 2]), obj.center_3d[2], obj.track_id in moving,
-                        (frame, obj.track_id) in clip.pseudo))
+        with_3d = {f: d for f, d in clip.dets.items() if d.centers is not None}
+        net += _centre_depths(clip, moving, {f: d.boxes for f, d in with_3d.items()},
+                              {f: d.centers for f, d in with_3d.items()})
+        if tracked is not None:
+            by_frame: dict[int, list[TrackState]] = {}
+            for state in tracked[index]:
+                if state.center_cam is not None:
+                    by_frame.setdefault(state.frame, []).append(state)
+            tracks += _centre_depths(clip, moving, {f: np.array([s.box for s in ss]) for f, ss in by_frame.items()},
+                                     {f: np.array([s.center_cam for s in ss]) for f, ss in by_frame.items()})
         truth = {(o.frame, o.track_id): o for o in seq.labels if o.has_3d}
         sfm += [(float(xyz[2]), truth[key].center_3d[2], key[1] in moving)
                 for key, xyz in clip.pseudo.items() if key in truth]
-    a = np.array(net, float).reshape(-1, 4)
     s = np.array(sfm, float).reshape(-1, 3)
-    labelled = a[:, 3].astype(bool)
-    return {"network": split_metrics(a[:, 0], a[:, 1], a[:, 2].astype(bool)),
-            "network_on_sfm_labelled": split_metrics(a[labelled, 0], a[labelled, 1], a[labelled, 2].astype(bool)),
-            "sfm_labels": split_metrics(s[:, 0], s[:, 1], s[:, 2].astype(bool))}
+    out = {**_depth_of("network", net), "sfm_labels": split_metrics(s[:, 0], s[:, 1], s[:, 2].astype(bool))}
+    return {**out, **_depth_of("tracker", tracks)} if tracked is not None else out
 
 
 def evaluate_clips(clips: list[EvalClip], model: P3DTrackModel, rows: tuple[str, ...],
                    preset: str = "kitti-mono") -> dict[str, Any]:
-    """Tracking metrics per ablation row (names of `model.track.ABLATIONS`) and the depth comparison."""
-    return {"tracking": {row: tracking_scores(clips, model, make_config(preset, row)) for row in rows},
-            "depth": depth_scores(clips)}
+    """Tracking metrics per ablation row (names of `model.track.ABLATIONS`) and the depth comparison, with
+    the centres of the full tracker's ("+3d") tracks when it is one of the rows."""
+    tracked = {row: track_clips(clips, model, make_config(preset, row)) for row in rows}
+    return {"tracking": {row: score_tracks(clips, states, model) for row, states in tracked.items()},
+            "depth": depth_scores(clips, tracked.get("+3d"))}

@@ -2,9 +2,10 @@
 
 Tracklet features follow the paper: the averaged appearance embedding, and `encode_3d` of the
 Kalman-predicted centre (camera frame). With `use_gnn`, the network's cross-frame GNN and graph
-matching turn them into a soft assignment that replaces the raw appearance term; without it the
-network is not called. The raw appearance similarity is always the gate (`appearance_gate`), and
-the 3D term is the Kalman position likelihood of `model.track.scoring`.
+matching turn them into a soft assignment that replaces the raw appearance term, chosen among the
+pairs the tracker's gates allow; without it the network is not called. The raw appearance
+similarity is always the gate (`appearance_gate`), and the 3D term is the Kalman position
+likelihood of `model.track.scoring`.
 """
 
 from __future__ import annotations
@@ -43,6 +44,9 @@ class LearnedScorer:
             track_3d = np.zeros((len(tracks), dets.feat3d.shape[1]), np.float32)
             if known.any():
                 track_3d[known] = encode_3d(self.model, geometry.predicted_cam[known])
+        allowed = gate >= config.appearance_gate
+        if geometry.motion_ok is not None:
+            allowed &= geometry.motion_ok
         result = association_scores(self.model, ObjectFeatures(np.stack([t.embedding for t in tracks]), track_3d),
-                                    ObjectFeatures(dets.embeddings, dets.feat3d if with_3d else None))
+                                    ObjectFeatures(dets.embeddings, dets.feat3d if with_3d else None), allowed)
         return PairScores(np.clip(result.matching, 0.0, 1.0), sim3d, gate)

@@ -23,11 +23,13 @@ if TYPE_CHECKING:
 @dataclass
 class PairGeometry:
     """What the tracker already computed for all pairs: squared 3D Mahalanobis distances (NaN where a
-    tracklet has no 3D filter) and the tracklets' Kalman-predicted centres in the camera frame."""
+    tracklet has no 3D filter), the tracklets' Kalman-predicted centres in the camera frame, and the pairs
+    its motion gates allow (a learned matching chooses among those only)."""
 
     d2_3d: np.ndarray | None  # (T, N)
     predicted_cam: np.ndarray | None  # (T, 3), NaN rows for tracklets without a 3D filter
     spread: np.ndarray | None = None  # (T,) ln det(innovation cov) - ln det(measurement noise), >= 0
+    motion_ok: np.ndarray | None = None  # (T, N) bool; None: no motion gate
 
 
 @dataclass

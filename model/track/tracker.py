@@ -121,25 +121,25 @@ class Tracker:
         final IoU stage skips the motion gate, never the appearance gate)."""
         cfg = self.config
         shape = (len(self.tracks), len(dets))
-        geometry = PairGeometry(None, None)
+        d2, cam, motion_ok = None, None, np.ones(shape, bool)
         if centers is not None and self.has3d.any():
             d2 = mahalanobis2(self.kf3d.mean, self.s3d_inv, centers)
             cam = self.pred_cam
             if not self.has3d.all():  # NaN rows: tracklets started without a centre, the 3D term cannot judge
                 d2[~self.has3d] = np.nan
                 cam = np.where(self.has3d[:, None], cam, np.nan)
-            geometry = PairGeometry(d2, cam, self.s3d_spread)
+            if cfg.motion == "kf3d":
+                motion_ok &= ~(d2 > self.gate3d)
+        if cfg.motion == "kf2d" or (cfg.motion == "kf3d" and cfg.box_gate):
+            diff = box_to_xyah(dets.boxes.astype(np.float64))[None] - self.kfbox.x[:, None]
+            motion_ok &= (diff**2 / self.sbox[:, None]).sum(axis=2) <= self.gate2d
+        geometry = PairGeometry(d2, cam, self.s3d_spread if d2 is not None else None, motion_ok)
         scores = self.scorer.scores(self.tracks, dets, geometry, cfg)
         appearance, sim3d = scores.appearance, scores.sim3d
         appearance_ok = np.ones(shape, bool)
         if scores.appearance_gate is not None:
             appearance_ok = scores.appearance_gate >= cfg.appearance_gate
-        allowed = appearance_ok.copy()
-        if cfg.motion == "kf3d" and geometry.d2_3d is not None:
-            allowed &= ~(geometry.d2_3d > self.gate3d)
-        if cfg.motion == "kf2d" or (cfg.motion == "kf3d" and cfg.box_gate):
-            diff = box_to_xyah(dets.boxes.astype(np.float64))[None] - self.kfbox.x[:, None]
-            allowed &= (diff**2 / self.sbox[:, None]).sum(axis=2) <= self.gate2d
+        allowed = motion_ok & appearance_ok
         if appearance is None and sim3d is None:
             sim = box_iou(self._boxes(), dets.boxes)
             allowed &= sim >= cfg.iou_threshold

@@ -27,7 +27,7 @@ RECIPE_COMMAND = ".venv/bin/python -m model.train.synthetic --out {out} --labels
 
 @dataclass
 class SyntheticRecipe:
-    """Clips and schedule; the defaults train the `small` network in about an hour on one CPU core."""
+    """Clips and schedule; the defaults train the `small` network in about 30 minutes on 2 CPU cores."""
 
     train_clips: int = 8
     heldout_clips: int = 2
@@ -37,9 +37,13 @@ class SyntheticRecipe:
     seed: int = 100  # clip i uses seed + i: other seeds than the demo's and the benchmarks'
     net: str = "small"
     labels: str = "sfm"  # 3D supervision: "sfm" pseudo labels (the method), or "truth" (every object's true centre)
+    # Box NMS of the detector's decoding: the `small` network's heatmap often keeps two peaks on one car
+    # (boxes at IoU 0.3-0.7) and each starts a tracklet; 0.3 gave a higher HOTA than 0.4, 0.5 and 0.7 in
+    # every tracker row on 4 validation clips (seeds 700-703, used by no training run or benchmark).
+    nms_iou: float = 0.3
     train: dict[str, Any] = field(default_factory=lambda: {
         "batch_size": 4, "input_size": [192, 640], "lr": 1e-3, "reid_lr": 1e-3, "warmup_iters": 100,
-        "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 8, "epochs_3drl": 4, "epochs_assoc": 2,
+        "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 8, "epochs_3drl": 4, "epochs_assoc": 4,
         "reid_max_crops_per_track": 8, "max_objects": 24, "checkpoint_every": 100,
     })
 
@@ -116,7 +120,7 @@ def train_network(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, Any
         payload = read_checkpoint(final)
         return {"steps": payload["step"], "losses": payload.get("metrics", {})}
     cfg = TrainConfig.from_dict({**TrainConfig().to_dict(), **recipe.train, "net": recipe.net})
-    net = NetConfig.preset(recipe.net)
+    net = NetConfig.preset(recipe.net, nms_iou=recipe.nms_iou)
     names, _ = recipe.clip_names()
     clips = [clip_from_kitti(clip_root(out, n), n, net.classes, label_file(out, n, recipe.labels)) for n in names]
     last = [0.0]
@@ -136,16 +140,22 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
     recipe = recipe or SyntheticRecipe()
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
+    said = [0]
 
     def say(message: str) -> None:
+        said[0] += 1
         print(f"[{time.perf_counter() - start:7.0f} s] {message}", flush=True)
 
-    seconds: dict[str, float] = {}
+    # A stage that finds its output says nothing and keeps the seconds of the run that did its work
+    # (none when that run stopped before writing metrics.json).
+    previous = out / "metrics.json"
+    seconds: dict[str, float] = json.loads(previous.read_text()).get("seconds", {}) if previous.is_file() else {}
 
     def timed(stage: str, fn: Any) -> Any:
-        t0 = time.perf_counter()
+        t0, before = time.perf_counter(), said[0]
         result = fn(out, recipe, say)
-        seconds[stage] = round(time.perf_counter() - t0, 1)
+        if said[0] > before:
+            seconds[stage] = round(time.perf_counter() - t0, 1)
         return result
 
     timed("synthesise", synthesise)

@@ -71,6 +71,21 @@ def test_association_scores_shapes_and_cap() -> None:
     np.testing.assert_allclose(no_3d.appearance_sim, scores.appearance_sim)
 
 
+def test_association_matching_chooses_among_allowed_pairs_only() -> None:
+    """The tracker's gates go into the matching: a track whose best pair is gated takes its allowed one, and
+    rows and columns with no allowed pair stay out of the QP (all zero)."""
+    model = P3DTrackModel(NetConfig.tiny(match_cap=6))
+    rng = np.random.default_rng(2)
+    app = rng.normal(size=(3, 16))
+    tracks, dets = ObjectFeatures(app), ObjectFeatures(app[[0, 1, 2, 0]] + 0.01 * rng.normal(size=(4, 16)))
+    free = association_scores(model, tracks, dets).matching  # 3 x 4 > cap: linear assignment, track 0 -> det 0
+    assert free[0, 0] == 1.0
+    allowed = np.array([[False, True, False, True], [False, True, False, False], [False] * 4])
+    gated = association_scores(model, tracks, dets, allowed).matching  # 2 x 2 left: under the cap
+    assert gated.shape == (3, 4) and (gated[~allowed] == 0).all()
+    assert gated[0, 3] > 0.5 and gated[1, 1] > 0.5  # track 0's look-alike det 3, track 1's own det
+
+
 def test_gnn_layer_follows_its_equations() -> None:
     torch.manual_seed(0)
     gnn = CrossFrameGNN(4, 8, 1)

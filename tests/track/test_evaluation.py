@@ -9,7 +9,7 @@ import pytest
 
 from model.formats.kitti import load_sequence
 from model.track.config import make_config
-from model.track.evaluation import EvalClip, depth_scores, tracking_scores
+from model.track.evaluation import EvalClip, depth_scores, track_clips, tracking_scores
 from model.types import Detections
 
 
@@ -55,3 +55,15 @@ def test_tracking_true_boxes_scores_near_perfect_and_rows_differ_only_in_associa
     reordered = EvalClip(clip.seq, {f: d.subset(np.arange(len(d))[::-1]) for f, d in clip.dets.items()})
     shuffled = tracking_scores([reordered], None, make_config("kitti"))
     assert shuffled["MOTA"] == pytest.approx(full["MOTA"])
+
+
+def test_depth_scores_of_the_tracks_centres(clip_root: Path) -> None:
+    """The tracker's filtered centres are scored like the network's: on the same truth, with the SfM-labelled pairs."""
+    clip = truth_clip(clip_root, depth_scale=1.0, pseudo_scale=1.0)
+    tracked = track_clips([clip], None, make_config("kitti"))
+    scores = depth_scores([clip], tracked)
+    tracks, on_labelled = scores["tracker"]["all"], scores["tracker_on_sfm_labelled"]["all"]
+    reported = sum(s.center_cam is not None for s in tracked[0])
+    assert reported >= tracks["count"] > on_labelled["count"] > 0
+    assert tracks["abs_rel"] < 0.02  # exact centres in, a Kalman filter of static and moving cars out
+    assert "tracker" not in depth_scores([clip])
