@@ -147,15 +147,18 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
         print(f"[{time.perf_counter() - start:7.0f} s] {message}", flush=True)
 
     # A stage that finds its output says nothing and keeps the seconds of the run that did its work
-    # (none when that run stopped before writing metrics.json).
-    previous = out / "metrics.json"
-    seconds: dict[str, float] = json.loads(previous.read_text()).get("seconds", {}) if previous.is_file() else {}
+    # (none when that run stopped before writing metrics.json); the held-out evaluation of an earlier
+    # run is kept, unless a new one replaces it or the network was trained again.
+    previous = json.loads((out / "metrics.json").read_text()) if (out / "metrics.json").is_file() else {}
+    seconds: dict[str, float] = previous.get("seconds", {})
+    ran: set[str] = set()
 
     def timed(stage: str, fn: Any) -> Any:
         t0, before = time.perf_counter(), said[0]
         result = fn(out, recipe, say)
         if said[0] > before:
             seconds[stage] = round(time.perf_counter() - t0, 1)
+            ran.add(stage)
         return result
 
     timed("synthesise", synthesise)
@@ -173,6 +176,10 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
         clips = load_eval_clips([(clip_root(out, n), n, out / "pseudo" / n / "labels.txt") for n in heldout], model)
         record["heldout"] = evaluate_clips(clips, model, ("baseline", "+3d"))
         seconds["evaluate"] = round(time.perf_counter() - t0, 1)
+    elif "heldout" in previous and "train" not in ran:
+        record["heldout"] = previous["heldout"]
+    else:
+        seconds.pop("evaluate", None)
     (out / "metrics.json").write_text(json.dumps(record, indent=2))
     say(f"done: {out / 'train' / 'model.pt'}, metrics in {out / 'metrics.json'}")
     return record

@@ -29,14 +29,19 @@ class StreamClient:
     async def connect(cls, url: str, key: str, start: dict[str, Any], header_auth: bool = True) -> StreamClient:
         """`header_auth` False authenticates with a first message, as a browser must."""
         from websockets.asyncio.client import connect
+        from websockets.exceptions import ConnectionClosed
 
         headers = {"Authorization": f"Bearer {key}"} if header_auth else None
         ws = await connect(url.rstrip("/") + "/v1/streams", additional_headers=headers, max_size=None,
                            compression=None)
-        if not header_auth:
-            await ws.send(json.dumps({"type": "auth", "key": key}))
-        await ws.send(json.dumps({"type": "start", **start}))
-        reply = json.loads(await ws.recv())
+        opening = ([json.dumps({"type": "auth", "key": key})] if not header_auth else []) + [
+            json.dumps({"type": "start", **start})]
+        try:
+            for message in opening:
+                await ws.send(message)
+            reply = json.loads(await ws.recv())
+        except ConnectionClosed as closed:  # refused (a bad key, say) before our messages were read
+            raise ConnectionRefusedError(closed.rcvd.reason if closed.rcvd else "closed") from None
         if reply["type"] != "started":
             await ws.close()
             raise ConnectionRefusedError(f"{reply.get('code')}: {reply.get('reason')}")

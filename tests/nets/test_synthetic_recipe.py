@@ -31,8 +31,9 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
     stamp = (tmp_path / "train" / "model.pt").stat().st_mtime_ns
     again = main(tmp_path, recipe, evaluate=False)  # every stage's output is there: nothing is redone
     assert (tmp_path / "train" / "model.pt").stat().st_mtime_ns == stamp
-    assert again["training"]["steps"] == 8 and "heldout" not in again
+    assert again["training"]["steps"] == 8
     assert again["seconds"] == saved["seconds"]  # skipped stages keep the seconds of the run that did them
+    assert again["heldout"] == saved["heldout"]  # the same network: its evaluation is kept, not dropped
     assert not (tmp_path / "train" / "checkpoint.pt").exists()  # the resume state goes once model.pt is there
 
     truth_file = label_file(tmp_path, "0000", "truth")  # Table 4's upper bound: every object's true centre

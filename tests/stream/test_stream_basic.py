@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 
 import pytest
 from websockets.asyncio.client import connect as ws_connect
+from websockets.exceptions import ConnectionClosed
 
 from server.api.schemas_streams import encode_frame
 from tests.stream.helpers import INTRINSICS, answers, connect, frames_answered, rows
@@ -67,11 +69,28 @@ def test_bad_frames_in_the_middle_leave_the_stream_working(service, run) -> None
 def _refusal(url: str, headers: dict | None, first: list[str | bytes]) -> dict:
     async def main() -> dict:
         async with ws_connect(url + "/v1/streams", additional_headers=headers) as ws:
-            for message in first:
-                await ws.send(message)
+            with contextlib.suppress(ConnectionClosed):  # the server may refuse before reading them all
+                for message in first:
+                    await ws.send(message)
             return json.loads(await ws.recv())
 
     return asyncio.run(main())
+
+
+def test_a_refusal_before_the_client_speaks_arrives_as_message_and_close_reason(service) -> None:
+    """A client still sending its opening messages when the server refuses (a bad key in the header) sees the
+    connection closed: the close frame carries the same reason (policy violation, 1008)."""
+    async def main() -> tuple[dict, ConnectionClosed]:
+        async with ws_connect(service.url + "/v1/streams", additional_headers={"Authorization": "Bearer p3d_x"}) as ws:
+            await asyncio.sleep(0.5)  # the server refuses and closes meanwhile
+            message = json.loads(await ws.recv())
+            with pytest.raises(ConnectionClosed) as closed:
+                await ws.recv()
+            return message, closed.value
+
+    message, closed = asyncio.run(main())
+    assert message["code"] == "unauthorized" and message["fatal"]
+    assert closed.rcvd.code == 1008 and closed.rcvd.reason == "unauthorized: unknown or revoked API key"
 
 
 def test_unauthenticated_or_bad_keys_are_refused(service) -> None:

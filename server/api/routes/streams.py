@@ -352,17 +352,23 @@ async def stream(ws: WebSocket) -> None:
     await ws.accept()
     settings = stream_settings()
     client = async_redis(settings)
+    refusal: StreamError | None = None
     try:
         await _serve(await _open(ws, client, settings))
     except StreamError as error:
-        await _tell(ws, error)
+        refusal = error
     except RedisError as error:
-        await _tell(ws, StreamError(ErrorCode.NO_WORKER, f"live streams need Redis (P3D_STREAM_REDIS_URL), "
-                                                         f"which is not reachable: {error}", fatal=True))
+        refusal = StreamError(ErrorCode.NO_WORKER, f"live streams need Redis (P3D_STREAM_REDIS_URL), "
+                                                   f"which is not reachable: {error}", fatal=True)
     except WebSocketDisconnect:
         pass
     finally:
         await client.aclose()
+        if refusal is not None:
+            await _tell(ws, refusal)
         if ws.client_state == WebSocketState.CONNECTED:
+            # The close frame repeats a refusal's reason (policy violation, 1008): a client still sending
+            # its opening messages when the server refuses sees the connection closed, not the message.
+            code, reason = (1008, f"{refusal.code.value}: {refusal.reason}") if refusal else (1000, "")
             with contextlib.suppress(WebSocketDisconnect, RuntimeError):
-                await ws.close()
+                await ws.close(code, reason.encode()[:123].decode(errors="ignore"))
