@@ -55,16 +55,23 @@ def split_metrics(pred: np.ndarray, truth: np.ndarray, moving: np.ndarray | None
     return out
 
 
+def centred_states(states: list[TrackState]) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """Boxes (K, 4) and camera-frame centres (K, 3) per frame of the states that have a centre."""
+    by_frame: dict[int, list[TrackState]] = {}
+    for state in states:
+        if state.center_cam is not None:
+            by_frame.setdefault(state.frame, []).append(state)
+    return ({f: np.array([s.box for s in group]) for f, group in by_frame.items()},
+            {f: np.array([s.center_cam for s in group]) for f, group in by_frame.items()})
+
+
 def track_depth_metrics(labels: list[KittiObject], states: list[TrackState], poses: np.ndarray | None = None,
                         max_depth: float = 75.0, moving_threshold: float = 1.0) -> dict[str, dict[str, float]]:
     """Depth metrics of result centres (z, camera frame) for "all", "static" and "moving" objects."""
-    res_by_frame: dict[int, list[TrackState]] = {}
-    for s in states:
-        if s.center_cam is not None:
-            res_by_frame.setdefault(s.frame, []).append(s)
-    pairs = match_to_truth(labels, {f: np.array([s.box for s in res]) for f, res in res_by_frame.items()})
+    boxes, centers = centred_states(states)
+    pairs = match_to_truth(labels, boxes)
     moving = moving_objects(labels, poses, moving_threshold) if poses is not None else set()
-    pred = np.array([res_by_frame[f][r].center_cam[2] for f, r, _ in pairs])
+    pred = np.array([centers[f][r, 2] for f, r, _ in pairs])
     truth = np.array([o.center_3d[2] for _, _, o in pairs])
     is_moving = np.array([o.track_id in moving for _, _, o in pairs], bool) if poses is not None else None
     return split_metrics(pred, truth, is_moving, max_depth)

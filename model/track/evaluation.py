@@ -18,7 +18,7 @@ import numpy as np
 
 from model.formats.kitti import KittiSequence, load_sequence
 from model.formats.pseudolabels import read_pseudo_labels
-from model.metrics.track_depth import match_to_truth, moving_objects, split_metrics
+from model.metrics.track_depth import centred_states, match_to_truth, moving_objects, split_metrics
 from model.track.config import TrackerConfig, make_config
 from model.types import Detections, TrackState
 
@@ -115,12 +115,7 @@ def depth_scores(clips: list[EvalClip], tracked: list[list[TrackState]] | None =
         net += _centre_depths(clip, moving, {f: d.boxes for f, d in with_3d.items()},
                               {f: d.centers for f, d in with_3d.items()})
         if tracked is not None:
-            by_frame: dict[int, list[TrackState]] = {}
-            for state in tracked[index]:
-                if state.center_cam is not None:
-                    by_frame.setdefault(state.frame, []).append(state)
-            tracks += _centre_depths(clip, moving, {f: np.array([s.box for s in ss]) for f, ss in by_frame.items()},
-                                     {f: np.array([s.center_cam for s in ss]) for f, ss in by_frame.items()})
+            tracks += _centre_depths(clip, moving, *centred_states(tracked[index]))
         truth = {(o.frame, o.track_id): o for o in seq.labels if o.has_3d}
         sfm += [(float(xyz[2]), truth[key].center_3d[2], key[1] in moving)
                 for key, xyz in clip.pseudo.items() if key in truth]
