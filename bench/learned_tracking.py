@@ -17,19 +17,30 @@ table also scores the centres the full tracker's tracks carry (the network's, Ka
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from model.formats.pseudolabels import read_pseudo_labels
 from model.nets import load_model
 from model.track import ABLATIONS, make_config
 from model.track.evaluation import depth_scores, load_eval_clips, score_tracks, track_clips
-from model.train.synthetic import SyntheticRecipe, clip_root, pseudolabel, synthesise
+from model.train.synthetic import SyntheticRecipe, clip_root, pseudo_dir, pseudolabel, synthesise
 
 TARGETS = {"IDF1": 0.016, "MOTA": 0.011}  # the paper's margins of P3DTrack over its baseline (KITTI)
 PAPER_DEPTH = {"network": 0.049, "sfm_labels": 0.112}  # AbsRel on KITTI
+
+
+def setting(text: str) -> tuple[str, object]:
+    """KEY=VALUE of the command line: numbers and booleans as JSON, anything else (e.g. motion=kf2d) as text."""
+    key, _, value = text.partition("=")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
 
 
 def main() -> None:
@@ -42,22 +53,27 @@ def main() -> None:
                         help="largest QP (tracks x detections) solved per frame; above it the GNN affinity goes to "
                              "linear assignment, as the model does above its own cap (1600): on the CPU a QP of "
                              "1000+ variables costs about a second a frame")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="overrides",
+                        help="tracker settings over the kitti-mono preset, e.g. low_score=0.15 (every row)")
     parser.add_argument("--clips", type=int, default=4)
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--seed", type=int, default=500)
     parser.add_argument("--work", type=Path, default=Path("bench/out/learned_tracking"))
     args = parser.parse_args()
     if not args.checkpoint.is_file():
-        sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about 30 minutes on 2 CPU cores)")
+        sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about 40 minutes on 2 CPU cores)")
     import torch
     from tabulate import tabulate
 
     torch.set_num_threads(2)
+    overrides = dict(setting(o) for o in args.overrides)
     recipe = SyntheticRecipe(train_clips=0, heldout_clips=args.clips, frames=args.frames, seed=args.seed)
+    paper = dataclasses.replace(recipe, sfm_width=recipe.width, sfm_height=recipe.height, sfm_center="barycentre")
     synthesise(args.work, recipe, print)
     pseudolabel(args.work, recipe, print)
+    pseudolabel(args.work, paper, print)
     _, names = recipe.clip_names()
-    sources = [(clip_root(args.work, n), n, args.work / "pseudo" / n / "labels.txt") for n in names]
+    sources = [(clip_root(args.work, n), n, pseudo_dir(args.work, recipe, n) / "labels.txt") for n in names]
     checkpoints = {"P3DTrack": args.checkpoint, **dict(c.split("=", 1) for c in args.compare)}
     results: dict[str, dict] = {}
     for label, path in checkpoints.items():
@@ -67,15 +83,21 @@ def main() -> None:
         rows = dict.fromkeys(["baseline", *args.rows, "+3d"]) if label == "P3DTrack" else ("+3d",)
         tracking, tracked = {}, {}
         for row in rows:
-            tracked[row] = track_clips(clips, model, make_config("kitti-mono", row))
+            tracked[row] = track_clips(clips, model, make_config("kitti-mono", row, **overrides))
             tracking[row] = score_tracks(clips, tracked[row], model)
             print(f"{label} {row}: HOTA {100 * tracking[row]['HOTA']:.2f}", flush=True)
-        results[label] = {"tracking": tracking, "depth": depth_scores(clips, tracked["+3d"])}
+        paper_labelled = [dataclasses.replace(c, pseudo=read_pseudo_labels(pseudo_dir(args.work, paper, n) / "labels.txt",
+                                                                           c.seq.num_frames)) for c, n in zip(clips, names)]
+        depth = depth_scores(clips, tracked["+3d"])
+        paper_depth = depth_scores(paper_labelled)
+        depth.update({f"{k}@paper": paper_depth[k] for k in ("sfm_labels", "network_on_sfm_labelled")})
+        results[label] = {"tracking": tracking, "depth": depth}
     (args.work / "results.json").write_text(json.dumps(results, indent=2))
 
     frames = args.clips * args.frames
     print(f"\n{args.clips} held-out kitti-like clips x {args.frames} frames ({frames} frames, "
-          f"{recipe.width}x{recipe.height}), class car, checkpoint {args.checkpoint}, QP cap {args.match_cap}")
+          f"{recipe.width}x{recipe.height}), class car, checkpoint {args.checkpoint}, QP cap {args.match_cap}, "
+          f"kitti-mono {overrides or ''}")
     table = [[f"{label} {row}", *(100 * m[k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")), int(m["IDSW"])]
              for label, r in results.items() for row, m in r["tracking"].items()]
     print(tabulate(table, headers=["row", "HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW"], floatfmt=".2f"))
@@ -83,14 +105,16 @@ def main() -> None:
     depth_rows = []
     for label, r in results.items():
         for name, parts in r["depth"].items():
-            if label != "P3DTrack" and name == "sfm_labels":
+            if label != "P3DTrack" and name.startswith("sfm_labels"):
                 continue
             for part in ("all", "static", "moving"):
                 m = parts.get(part)
                 if m and m["count"]:
                     depth_rows.append([f"{label} {name}", part, m["count"], m["abs_rel"], m["sq_rel"], m["rmse"],
                                        m["delta1"], m["delta2"]])
-    print("\ndepth of the 3D centres against the true box centres (depth <= 75 m)")
+    print(f"\ndepth of the 3D centres against the true box centres (depth <= 75 m); SfM labels as in training "
+          f"({recipe.sfm_center} centres, {recipe.sfm_width}x{recipe.sfm_height}), @paper as in the paper (barycentres, "
+          f"{recipe.width}x{recipe.height}: the clips the network sees)")
     print(tabulate(depth_rows, headers=["source", "objects", "count", "AbsRel", "SqRel", "RMSE", "d<1.25", "d<1.25^2"],
                    floatfmt=".3f"))
 
@@ -103,9 +127,12 @@ def main() -> None:
               f"(target >= +{100 * margin:.1f}: {'ok' if gain >= margin else 'MISS'})")
     print(f"  IDSW: {full['IDSW']:.0f} vs {base['IDSW']:.0f} ({'ok' if full['IDSW'] < base['IDSW'] else 'MISS'})")
     d = results["P3DTrack"]["depth"]
-    net, paired, sfm = (d[k]["all"]["abs_rel"] for k in ("network", "network_on_sfm_labelled", "sfm_labels"))
-    print(f"  3D AbsRel: network {net:.3f} (on the SfM-labelled objects {paired:.3f}) vs SfM labels {sfm:.3f} "
-          f"({'ok' if paired < sfm else 'MISS'}; paper {PAPER_DEPTH['network']} vs {PAPER_DEPTH['sfm_labels']})")
+    print(f"  3D AbsRel: network {d['network']['all']['abs_rel']:.3f} on every matched object "
+          f"(paper {PAPER_DEPTH['network']} vs SfM {PAPER_DEPTH['sfm_labels']})")
+    for suffix, labeller in (("@paper", "the paper's labels"), ("", "the training labels")):
+        paired, sfm = (d[k + suffix]["all"]["abs_rel"] for k in ("network_on_sfm_labelled", "sfm_labels"))
+        print(f"  on the objects {labeller} cover: network {paired:.3f} vs those labels {sfm:.3f} "
+              f"({'ok' if paired < sfm else 'MISS'})")
     tracks = d["tracker_on_sfm_labelled"]["all"]["abs_rel"]
     print(f"  (the full tracker's Kalman-filtered centres of the network's: {d['tracker']['all']['abs_rel']:.3f}, "
           f"on the SfM-labelled objects {tracks:.3f})")

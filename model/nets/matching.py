@@ -126,7 +126,7 @@ def polish(q: torch.Tensor, p: torch.Tensor, x: torch.Tensor, s: torch.Tensor, z
     non-negative (else the interior-point solution stays); returns x, active sums, fixed variables."""
     active_all = z > s
     active, fixed = active_all[:, :n + m], active_all[:, n + m:]
-    ones = torch.ones_like(p[:, :n + m])
+    ones = p.new_ones(p.shape[0], n + m)  # one per sum constraint (n x m can be fewer than n + m)
     xp, v = _active_solve(q, -p, ones, active, fixed, n, m)
     sums = _apply_g(xp, n, m)[:, :n + m]
     bound_mult = torch.bmm(q, xp[:, :, None])[:, :, 0] + p + _apply_gt(torch.cat([v, torch.zeros_like(xp)], 1), n, m)

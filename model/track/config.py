@@ -20,6 +20,7 @@ class TrackerConfig:
     max_age: int = 30  # frames a tracklet may stay unseen before it ends
     min_hits: int = 3  # matches before a new tracklet is reported; tentative ones end at their first miss
     iou_threshold: float = 0.3  # least IoU of a pair in the final 2D-IoU stage
+    low_iou: float = 0.0  # least IoU with the tracklet's predicted box in the low-score stage (ByteTrack: 0.5)
     ema: float | None = None  # appearance momentum; None keeps the plain average of all detections
     # ablation switches
     low_score_stage: bool = True  # ByteTrack's second stage for low-score detections
@@ -38,7 +39,7 @@ class TrackerConfig:
     def __post_init__(self) -> None:
         if self.motion not in ("none", "kf2d", "kf3d"):
             raise ValueError(f"motion must be none, kf2d or kf3d, got {self.motion!r}")
-        for name in ("alpha", "appearance_gate", "high_score", "low_score", "iou_threshold", "gate_prob"):
+        for name in ("alpha", "appearance_gate", "high_score", "low_score", "iou_threshold", "low_iou", "gate_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must lie in 0..1, got {getattr(self, name)}")
         if self.low_score > self.high_score:
@@ -56,8 +57,10 @@ PRESETS: dict[str, TrackerConfig] = {
     "kitti": TrackerConfig(alpha=0.3, high_score=0.2, accel_std=0.05),
     # KITTI with centres from one camera (the P3DTrack network): depth errors of ~10 % let the 3D gate
     # pass the next parked car in a row, so the box filter gates as well (with LiDAR centres it only hurts),
-    # and the centres' frame-to-frame jitter needs the default process noise (chosen on validation clips).
-    "kitti-mono": TrackerConfig(alpha=0.3, high_score=0.2, box_gate=True),
+    # and the centres' frame-to-frame jitter needs the default process noise. A small network's boxes
+    # scored 0.1-0.15 are mostly off target, and a low-score box must overlap the tracklet's predicted box
+    # as in ByteTrack (all chosen on validation clips).
+    "kitti-mono": TrackerConfig(alpha=0.3, high_score=0.2, low_score=0.15, low_iou=0.5, box_gate=True),
 }
 
 # The paper's ablation rows (Tables 2, 3 and 5), as changes to a preset.

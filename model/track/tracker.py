@@ -207,7 +207,10 @@ class Tracker:
         recent = rows[self.since[rows] == 1]
         low = np.flatnonzero(dets.scores < cfg.high_score)
         if cfg.low_score_stage and len(recent) and len(low):
-            more, recent, _ = self._match(sim[recent][:, low], allowed[recent][:, low], recent, low)
+            ok = allowed[recent][:, low]
+            if cfg.low_iou > 0:
+                ok = ok & (box_iou(self._boxes()[recent], dets.boxes[low]) >= cfg.low_iou)
+            more, recent, _ = self._match(sim[recent][:, low], ok, recent, low)
             matches += more
         if len(recent) and len(high):
             iou = box_iou(self._boxes()[recent], dets.boxes[high])

@@ -8,7 +8,8 @@ Stages compose through files in OUT and a stage whose output exists is skipped, 
 run continues where it stopped (training resumes from its own checkpoint):
 
     OUT/clips/NNNN/training/...      KITTI layout: images, labels, calib, poses (held-out clips too)
-    OUT/pseudo/NNNN/labels.txt       SfM pseudo labels (+ points.ply, report.json) of every clip
+    OUT/clips-WxH/NNNN/training/...  the same clips at the labeller's resolution (KITTI's 1242x375)
+    OUT/pseudo-WxH-CENTRE/NNNN/labels.txt   SfM pseudo labels (+ points.ply, report.json) of every clip
     OUT/train/model.pt               the checkpoint (+ log.jsonl); `load_model` reads it
     OUT/metrics.json                 the recipe, the training losses and the held-out evaluation
 """
@@ -27,13 +28,22 @@ RECIPE_COMMAND = ".venv/bin/python -m model.train.synthetic --out {out} --labels
 
 @dataclass
 class SyntheticRecipe:
-    """Clips and schedule; the defaults train the `small` network in about 30 minutes on 2 CPU cores."""
+    """Clips and schedule; the defaults train the `small` network in about 40 minutes on 2 CPU cores."""
 
     train_clips: int = 8
     heldout_clips: int = 2
     frames: int = 60
     width: int = 624
     height: int = 188
+    # SfM sees each clip rendered at KITTI's full resolution, as a real video would be recorded before it
+    # is downscaled for the network: at 624x188 the labels' AbsRel is about 0.09-0.11, at 1242x375 0.02-0.05
+    # (bench/README.md, "Pseudo labels"); the network still trains and runs on the clips at width x height.
+    sfm_width: int = 1242
+    sfm_height: int = 375
+    # The labeller's object centre: the cuboid around the cluster rather than its barycentre, which sits on
+    # the faces the camera saw (a parked car's rear, 1-2 m in front of its centre); on the training clips
+    # the static objects' labels are off by 0.1-0.8 m with it.
+    sfm_center: str = "cuboid"
     seed: int = 100  # clip i uses seed + i: other seeds than the demo's and the benchmarks'
     net: str = "small"
     labels: str = "sfm"  # 3D supervision: "sfm" pseudo labels (the method), or "truth" (every object's true centre)
@@ -50,6 +60,8 @@ class SyntheticRecipe:
     def __post_init__(self) -> None:
         if self.labels not in ("sfm", "truth"):
             raise ValueError(f"labels must be 'sfm' or 'truth', got {self.labels!r}")
+        if self.sfm_center not in ("barycentre", "cuboid"):
+            raise ValueError(f"sfm_center must be 'barycentre' or 'cuboid', got {self.sfm_center!r}")
 
     def all_clips(self) -> list[str]:
         """Sequence names: the training clips first, then the held-out ones."""
@@ -60,43 +72,60 @@ class SyntheticRecipe:
         return names[:self.train_clips], names[self.train_clips:]
 
 
-def clip_root(out: Path, name: str) -> Path:
-    return out / "clips" / name / "training"
+def clip_root(out: Path, name: str, size: tuple[int, int] | None = None) -> Path:
+    """A clip's KITTI root: the network's clips, or with `size` (w, h) the same clip rendered at that size."""
+    return out / ("clips" if size is None else "clips-{}x{}".format(*size)) / name / "training"
+
+
+def sfm_size(recipe: SyntheticRecipe) -> tuple[int, int] | None:
+    """The size of the clips SfM labels, None when it is the network's own."""
+    size = (recipe.sfm_width, recipe.sfm_height)
+    return None if size == (recipe.width, recipe.height) else size
+
+
+def pseudo_dir(out: Path, recipe: SyntheticRecipe, name: str) -> Path:
+    return out / f"pseudo-{recipe.sfm_width}x{recipe.sfm_height}-{recipe.sfm_center}" / name
 
 
 def synthesise(out: Path, recipe: SyntheticRecipe, say: Any) -> None:
+    """Every clip at the network's size and, when it differs, at the labeller's (same scene and ids)."""
     from model.synth import generate, preset
 
-    for index, name in enumerate(recipe.all_clips()):
-        if (clip_root(out, name) / "label_02" / f"{name}.txt").is_file():
-            continue
-        say(f"synthesise clip {name}")
-        generate(preset("kitti-like", seq=name, frames=recipe.frames, width=recipe.width, height=recipe.height,
-                        seed=recipe.seed + index, write_video=False, write_mot=False, write_instances=False),
-                 out / "clips" / name)
+    for size in dict.fromkeys([None, sfm_size(recipe)]):
+        width, height = size or (recipe.width, recipe.height)
+        for index, name in enumerate(recipe.all_clips()):
+            root = clip_root(out, name, size)
+            if (root / "label_02" / f"{name}.txt").is_file():
+                continue
+            say(f"synthesise clip {name} at {width}x{height}")
+            generate(preset("kitti-like", seq=name, frames=recipe.frames, width=width, height=height,
+                            seed=recipe.seed + index, write_video=False, write_mot=False, write_instances=False),
+                     root.parent)
 
 
 def pseudolabel(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, dict[str, Any]]:
     """SfM labels of every clip (the held-out ones too: the benchmark compares them with the network)."""
     from model.formats.kitti import load_sequence
+    from model.pseudolabel.assign import AssignConfig
     from model.pseudolabel.clip import from_kitti
-    from model.pseudolabel.main import run
+    from model.pseudolabel.main import PseudoLabelConfig, run
 
     reports = {}
     for name in recipe.all_clips():
-        folder = out / "pseudo" / name
+        folder = pseudo_dir(out, recipe, name)
         if not (folder / "report.json").is_file():
-            say(f"pseudo-label clip {name}")
-            run(from_kitti(load_sequence(clip_root(out, name), name, require_labels=True)), folder)
+            say(f"pseudo-label clip {name} at {recipe.sfm_width}x{recipe.sfm_height} ({recipe.sfm_center} centres)")
+            run(from_kitti(load_sequence(clip_root(out, name, sfm_size(recipe)), name, require_labels=True)), folder,
+                PseudoLabelConfig(assign=AssignConfig(center=recipe.sfm_center)))
         report = json.loads((folder / "report.json").read_text())
         reports[name] = {k: report[k] for k in ("points", "tracks", "tracks_labelled", "labels", "seconds_total")}
     return reports
 
 
-def label_file(out: Path, name: str, labels: str) -> Path:
+def label_file(out: Path, recipe: SyntheticRecipe, name: str) -> Path:
     """The 3D supervision of one clip: its SfM labels, or the true centre of every object (written once)."""
-    if labels == "sfm":
-        return out / "pseudo" / name / "labels.txt"
+    if recipe.labels == "sfm":
+        return pseudo_dir(out, recipe, name) / "labels.txt"
     from model.formats.kitti import load_sequence
     from model.formats.pseudolabels import format_pseudo_labels
 
@@ -122,7 +151,7 @@ def train_network(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, Any
     cfg = TrainConfig.from_dict({**TrainConfig().to_dict(), **recipe.train, "net": recipe.net})
     net = NetConfig.preset(recipe.net, nms_iou=recipe.nms_iou)
     names, _ = recipe.clip_names()
-    clips = [clip_from_kitti(clip_root(out, n), n, net.classes, label_file(out, n, recipe.labels)) for n in names]
+    clips = [clip_from_kitti(clip_root(out, n), n, net.classes, label_file(out, recipe, n)) for n in names]
     last = [0.0]
 
     def progress(fraction: float, stage: str) -> None:
@@ -173,7 +202,8 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
         t0 = time.perf_counter()
         _, heldout = recipe.clip_names()
         model = load_model(out / "train" / "model.pt")
-        clips = load_eval_clips([(clip_root(out, n), n, out / "pseudo" / n / "labels.txt") for n in heldout], model)
+        clips = load_eval_clips([(clip_root(out, n), n, pseudo_dir(out, recipe, n) / "labels.txt") for n in heldout],
+                                model)
         record["heldout"] = evaluate_clips(clips, model, ("baseline", "+3d"))
         seconds["evaluate"] = round(time.perf_counter() - t0, 1)
     elif "heldout" in previous and "train" not in ran:

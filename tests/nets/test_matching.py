@@ -27,7 +27,8 @@ def _reference(q: np.ndarray, p: np.ndarray, n: int, m: int) -> np.ndarray:
     return np.asarray(x.value).reshape(n, m)
 
 
-@pytest.mark.parametrize("seed,n,m,eps", [(0, 2, 3, 1.0), (1, 3, 3, 0.5), (2, 4, 2, 1.0), (3, 5, 4, 0.2)])
+@pytest.mark.parametrize("seed,n,m,eps", [(0, 2, 3, 1.0), (1, 3, 3, 0.5), (2, 4, 2, 1.0), (3, 5, 4, 0.2), (4, 1, 2, 1.0),
+                                         (5, 3, 1, 0.5)])
 def test_agrees_with_cvxpy(seed: int, n: int, m: int, eps: float) -> None:
     vertex, a_t, a_d = _instance(seed, n, m, batch=2)
     x = qp_match(vertex, a_t, a_d, eps)

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
 from model.formats.kitti import load_sequence
 from model.formats.pseudolabels import read_pseudo_labels
 from model.nets import load_model
-from model.train.synthetic import SyntheticRecipe, clip_root, label_file, main
+from model.train.synthetic import SyntheticRecipe, clip_root, label_file, main, pseudo_dir
 
 
 def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resumes(tmp_path: Path) -> None:
@@ -21,6 +22,11 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
     assert saved["training"]["steps"] == 8  # 2 steps x 4 stages
     assert set(saved["training"]["losses"]) == {"reid", "det", "3drl", "assoc"}
     assert saved["pseudolabels"]["0000"]["labels"] > 0
+    # SfM labelled the same clip rendered at KITTI's resolution: the same objects, with the same ids
+    full = load_sequence(clip_root(tmp_path, "0000", (1242, 375)), "0000", require_labels=True)
+    assert full.image_size == (1242, 375)
+    labelled = read_pseudo_labels(pseudo_dir(tmp_path, recipe, "0000") / "labels.txt", full.num_frames)
+    assert {track for _, track in labelled} <= {o.track_id for o in full.labels}
     assert set(saved["heldout"]["tracking"]) == {"baseline", "+3d"}
     depth = saved["heldout"]["depth"]
     assert depth["sfm_labels"]["all"]["count"] > 0
@@ -36,7 +42,7 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
     assert again["heldout"] == saved["heldout"]  # the same network: its evaluation is kept, not dropped
     assert not (tmp_path / "train" / "checkpoint.pt").exists()  # the resume state goes once model.pt is there
 
-    truth_file = label_file(tmp_path, "0000", "truth")  # Table 4's upper bound: every object's true centre
+    truth_file = label_file(tmp_path, dataclasses.replace(recipe, labels="truth"), "0000")  # Table 4's upper bound: every object's true centre
     seq = load_sequence(clip_root(tmp_path, "0000"), "0000", require_labels=True)
     truth = read_pseudo_labels(truth_file, seq.num_frames)
     objects = [o for o in seq.labels if o.has_3d and o.track_id >= 0]

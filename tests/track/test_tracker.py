@@ -81,6 +81,16 @@ def test_low_score_detections_continue_tracks_but_never_start_them():
     assert {s.frame for s in off} == set(range(5))
 
 
+def test_low_score_boxes_off_the_predicted_box_are_not_matched_with_low_iou():
+    """ByteTrack's second stage: a low-score box must overlap the tracklet's predicted box (here IoU 0.41)."""
+    scene = {f: dets([box_at(300 + 3 * f + (25 if f >= 5 else 0))], scores=np.array([0.9 if f < 5 else 0.3]))
+             for f in range(12)}
+    loose, _ = track_sequence(Tracker(make_config("default")), scene, 12)
+    assert {s.frame for s in loose} == set(range(12))
+    strict, _ = track_sequence(Tracker(make_config("default", low_iou=0.5)), scene, 12)
+    assert {s.frame for s in strict} == set(range(5))
+
+
 def test_pairs_below_the_appearance_gate_are_never_matched():
     e1, e2 = np.eye(4)[0], np.eye(4)[1]
     scene = {f: dets([box_at(300)], embeddings=[e1 if f < 5 else e2]) for f in range(10)}
