@@ -35,14 +35,13 @@ class SyntheticRecipe:
     frames: int = 60
     width: int = 624
     height: int = 188
-    # SfM sees each clip rendered at KITTI's full resolution, as a real video would be recorded before it
-    # is downscaled for the network: at 624x188 the labels' AbsRel is about 0.09-0.11, at 1242x375 0.02-0.05
-    # (bench/README.md, "Pseudo labels"); the network still trains and runs on the clips at width x height.
+    # SfM sees each clip rendered at KITTI's full resolution, as a real video is recorded before it is
+    # downscaled for the network, which trains and runs on the clips at width x height; and it takes the
+    # cuboid around each cluster as the centre, since the barycentre sits on the faces the camera saw. On
+    # the training clips the static objects' labels have a median error of 0.29 m this way, against 1.18 m
+    # with barycentres at 624x188 (the paper's labeller; AbsRel 0.028 against 0.089; docs/model.md).
     sfm_width: int = 1242
     sfm_height: int = 375
-    # The labeller's object centre: the cuboid around the cluster rather than its barycentre, which sits on
-    # the faces the camera saw (a parked car's rear, 1-2 m in front of its centre); on the training clips
-    # the static objects' labels are off by 0.1-0.8 m with it.
     sfm_center: str = "cuboid"
     seed: int = 100  # clip i uses seed + i: other seeds than the demo's and the benchmarks'
     net: str = "small"

@@ -42,7 +42,8 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
     assert again["heldout"] == saved["heldout"]  # the same network: its evaluation is kept, not dropped
     assert not (tmp_path / "train" / "checkpoint.pt").exists()  # the resume state goes once model.pt is there
 
-    truth_file = label_file(tmp_path, dataclasses.replace(recipe, labels="truth"), "0000")  # Table 4's upper bound: every object's true centre
+    # Table 4's upper bound: every object's true centre
+    truth_file = label_file(tmp_path, dataclasses.replace(recipe, labels="truth"), "0000")
     seq = load_sequence(clip_root(tmp_path, "0000"), "0000", require_labels=True)
     truth = read_pseudo_labels(truth_file, seq.num_frames)
     objects = [o for o in seq.labels if o.has_3d and o.track_id >= 0]
