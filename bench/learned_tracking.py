@@ -74,6 +74,7 @@ def main() -> None:
     pseudolabel(args.work, paper, print)
     _, names = recipe.clip_names()
     sources = [(clip_root(args.work, n), n, pseudo_dir(args.work, recipe, n) / "labels.txt") for n in names]
+    paper_labels = [read_pseudo_labels(pseudo_dir(args.work, paper, n) / "labels.txt", args.frames) for n in names]
     checkpoints = {"P3DTrack": args.checkpoint, **dict(c.split("=", 1) for c in args.compare)}
     results: dict[str, dict] = {}
     for label, path in checkpoints.items():
@@ -86,10 +87,8 @@ def main() -> None:
             tracked[row] = track_clips(clips, model, make_config("kitti-mono", row, **overrides))
             tracking[row] = score_tracks(clips, tracked[row], model)
             print(f"{label} {row}: HOTA {100 * tracking[row]['HOTA']:.2f}", flush=True)
-        paper_labelled = [dataclasses.replace(c, pseudo=read_pseudo_labels(pseudo_dir(args.work, paper, n) / "labels.txt",
-                                                                           c.seq.num_frames)) for c, n in zip(clips, names)]
         depth = depth_scores(clips, tracked["+3d"])
-        paper_depth = depth_scores(paper_labelled)
+        paper_depth = depth_scores([dataclasses.replace(c, pseudo=p) for c, p in zip(clips, paper_labels)])
         depth.update({f"{k}@paper": paper_depth[k] for k in ("sfm_labels", "network_on_sfm_labelled")})
         results[label] = {"tracking": tracking, "depth": depth}
     (args.work / "results.json").write_text(json.dumps(results, indent=2))
