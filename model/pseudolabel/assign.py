@@ -8,14 +8,16 @@ every point into every box would hand far parked cars to the car driving ahead).
 
 A track keeps its best-supported cluster, as one world position. The labeller cannot see
 which objects move, so it asks the data: a static object's cluster projects over its box
-in (nearly) every frame where the track is seen, and it stands on the road; a moving
-object's points triangulate to a position its boxes drift away from, or (driving along
-the camera's direction of travel) to a phantom scaled away from the camera: under the
-road for cars driving ahead, floating above it for oncoming ones.
+in (nearly) every frame where the track is seen, it stands on the road, and its boxes are
+no taller than its class would look at that depth; a moving object's points triangulate to
+a position its boxes drift away from, or (driving along the camera's direction of travel)
+to a phantom scaled away from the camera: under the road and too far for its boxes for
+cars driving ahead, floating above it for oncoming ones.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Literal
 
@@ -40,6 +42,10 @@ class AssignConfig:
     max_float: float = 0.3  # camera heights: ... or whose lowest points float higher above it (unless out of view)
     low_percentile: float = 2.0  # "lowest points": this percentile of the cluster's heights
     test_min_depth: float = 5.0  # metres; nearer views (the camera passing the object) do not test consistency
+    # the track's median box height over the height its class (CLASS_SIZES) would have at the target's depth may
+    # not exceed this (boxes of static objects: at most 1.23 on the recipe's training clips; phantoms of cars
+    # driving ahead: 1.30-1.94); None: no size test (a reconstruction without metric scale)
+    max_size_ratio: float | None = 1.25
     min_depth: float = 0.5  # metres; no label for a frame where the target is not in front of the camera
 
 
@@ -51,6 +57,7 @@ class TrackLabel:
     num_points: int
     consistency: float  # share of the track's box centres covered by the cluster's projection
     low_height: float | None  # low_percentile height of the cluster above the road, camera heights (None: no road)
+    size_ratio: float | None  # median box height over the class's height at the target's depth (None: not tested)
     static: bool
 
 
@@ -195,6 +202,20 @@ def vote(clip: Clip, points: Points, clusters: list[np.ndarray]) -> np.ndarray:
     return votes
 
 
+def views(clip: Clip, points: Points, track_id: int, world: np.ndarray, min_depth: float
+          ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
+    """(box, cam_from_world, K, target depth) of each registered image where the track has a box and the
+    target lies at least `min_depth` in front of the camera."""
+    for image, boxes in enumerate(clip.boxes):
+        mine = [b.box for b in boxes if b.track_id == track_id]
+        if not mine or not points.registered[image]:
+            continue
+        cam_from_world = invert_rigid(points.world_from_camera[image])
+        depth = float(transform_points(cam_from_world, world[None])[0, 2])
+        if depth >= min_depth:
+            yield np.asarray(mine[0], float), cam_from_world, clip.K_of(image), depth
+
+
 def consistency(clip: Clip, points: Points, track_id: int, world: np.ndarray, cluster_xyz: np.ndarray,
                 config: AssignConfig) -> float:
     """Share of the track's boxes (registered images, target at least test_min_depth away) whose
@@ -205,25 +226,31 @@ def consistency(clip: Clip, points: Points, track_id: int, world: np.ndarray, cl
     by more than half its size since its points were triangulated is not.
     """
     hits, seen = 0, 0
-    for image, boxes in enumerate(clip.boxes):
-        mine = [b.box for b in boxes if b.track_id == track_id]
-        if not mine or not points.registered[image]:
-            continue
-        cam_from_world = invert_rigid(points.world_from_camera[image])
-        K = clip.K_of(image)
-        if transform_points(cam_from_world, world[None])[0, 2] < config.test_min_depth:
-            continue
+    for box, cam_from_world, K, _ in views(clip, points, track_id, world, config.test_min_depth):
         spread, _ = project(transform_points(cam_from_world, cluster_xyz), K)
         spread = spread[np.isfinite(spread).all(1)]
         seen += 1
         if len(spread) == 0:
             continue
-        x1, y1, x2, y2 = mine[0]
         lo, hi = spread.min(0), spread.max(0)
         lo, hi = lo - config.margin * (hi - lo), hi + config.margin * (hi - lo)
-        centre = np.array([[(x1 + x2) / 2, (y1 + y2) / 2]])
+        centre = np.array([[(box[0] + box[2]) / 2, (box[1] + box[3]) / 2]])
         hits += bool(inside_boxes(centre, np.array([[lo[0], lo[1], hi[0], hi[1]]]))[0, 0])
     return hits / max(seen, 1)
+
+
+def size_ratio(clip: Clip, points: Points, track_id: int, world: np.ndarray, height: float,
+               min_depth: float) -> float | None:
+    """Median over the track's boxes of box height / (f * class height / target depth).
+
+    A box holds at most the whole object (a little more when seen from above), so a static object's ratio
+    is about 1 or less (occluded, cut by the image edge). A phantom of a car driving ahead lies s times too
+    far and projects consistently in every frame, but its boxes are s times taller than a car there: the
+    test the projection cannot make.
+    """
+    ratios = [(box[3] - box[1]) * depth / (K[1, 1] * height)
+              for box, _, K, depth in views(clip, points, track_id, world, min_depth)]
+    return float(np.median(ratios)) if ratios else None
 
 
 def assign(clip: Clip, points: Points, clusters: list[np.ndarray], config: AssignConfig,
@@ -252,8 +279,12 @@ def assign(clip: Clip, points: Points, clusters: list[np.ndarray], config: Assig
         low = None if ground is None else \
             float(np.percentile(-(xyz @ ground[0] + ground[1]), config.low_percentile) / ground[2])
         grounded = low is None or -config.max_sink <= low and (low <= config.max_float or cut_at_bottom(clip, track_id))
-        out.append(TrackLabel(track_id, c, world, len(clusters[c]), share, low,
-                              share >= config.min_consistency and grounded))
+        height = CLASS_SIZES.get(classes[track_id], (None,))[0]
+        ratio = None if config.max_size_ratio is None or height is None else \
+            size_ratio(clip, points, track_id, world, height, config.min_depth)
+        sized = ratio is None or ratio <= config.max_size_ratio
+        out.append(TrackLabel(track_id, c, world, len(clusters[c]), share, low, ratio,
+                              share >= config.min_consistency and grounded and sized))
     return out
 
 

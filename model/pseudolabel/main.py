@@ -143,8 +143,9 @@ def run(clip: Clip, out_dir: Path, config: PseudoLabelConfig | None = None,
     report_progress(0.9, "assignment")
     relative = not known and scale is None
     ground = scale_stage.estimate_ground(points)
-    # class sizes are metres: no completion of hidden sides in a relative-scale reconstruction
-    assign_config = replace(config.assign, complete_hidden=config.assign.complete_hidden and not relative)
+    # class sizes are metres: no completion of hidden sides and no size test in a relative-scale reconstruction
+    assign_config = config.assign if not relative else replace(config.assign, complete_hidden=False,
+                                                               max_size_ratio=None)
     tracks = assign_stage.assign(clip, points, clusters, assign_config, ground)
     labels = assign_stage.labels(clip, points, tracks, config.assign.min_depth)
     lap("assignment")
@@ -172,6 +173,7 @@ def run(clip: Clip, out_dir: Path, config: PseudoLabelConfig | None = None,
         "ground_camera_height": None if ground is None else round(ground[2], 3),
         "per_track": [{"track_id": t.track_id, "num_points": t.num_points, "consistency": round(t.consistency, 3),
                        "low_height": None if t.low_height is None else round(t.low_height, 3),
+                       "size_ratio": None if t.size_ratio is None else round(t.size_ratio, 3),
                        "static": t.static, "world": [round(float(v), 3) for v in t.world]} for t in tracks],
         "seconds": seconds,
         "seconds_total": round(sum(seconds.values()), 3),

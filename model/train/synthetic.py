@@ -5,7 +5,8 @@
     .venv/bin/python -m model.train.synthetic --out checkpoints/kitti-like      (`make checkpoint`)
 
 Stages compose through files in OUT and a stage whose output exists is skipped, so an interrupted
-run continues where it stopped (training resumes from its own checkpoint):
+run continues where it stopped (training resumes from its own checkpoint); labels made with other
+labeller settings than the recipe's are made again, and the network is then trained again:
 
     OUT/clips/NNNN/training/...      KITTI layout: images, labels, calib, poses (held-out clips too)
     OUT/clips-WxH/NNNN/training/...  the same clips at the labeller's resolution (KITTI's 1242x375)
@@ -109,13 +110,17 @@ def pseudolabel(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, dict[
     from model.pseudolabel.clip import from_kitti
     from model.pseudolabel.main import PseudoLabelConfig, run
 
+    config = PseudoLabelConfig(assign=AssignConfig(center=recipe.sfm_center))
+    settings = json.loads(json.dumps(asdict(config)))  # as report.json holds them: lists, not tuples
     reports = {}
     for name in recipe.all_clips():
         folder = pseudo_dir(out, recipe, name)
-        if not (folder / "report.json").is_file():
+        # labels made with other settings (an earlier version's labeller) are made again
+        if not (folder / "report.json").is_file() or \
+                json.loads((folder / "report.json").read_text()).get("config") != settings:
             say(f"pseudo-label clip {name} at {recipe.sfm_width}x{recipe.sfm_height} ({recipe.sfm_center} centres)")
             run(from_kitti(load_sequence(clip_root(out, name, sfm_size(recipe)), name, require_labels=True)), folder,
-                PseudoLabelConfig(assign=AssignConfig(center=recipe.sfm_center)))
+                config)
         report = json.loads((folder / "report.json").read_text())
         reports[name] = {k: report[k] for k in ("points", "tracks", "tracks_labelled", "labels", "seconds_total")}
     return reports
@@ -191,6 +196,9 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
 
     timed("synthesise", synthesise)
     pseudo = timed("pseudolabel", pseudolabel)
+    if "pseudolabel" in ran and recipe.labels == "sfm":  # new labels: a network trained on other ones is stale
+        for stale in ("model.pt", "checkpoint.pt"):
+            (out / "train" / stale).unlink(missing_ok=True)
     trained = timed("train", train_network)
     record: dict[str, Any] = {"command": RECIPE_COMMAND.format(out=out, labels=recipe.labels), "recipe": asdict(recipe),
                               "pseudolabels": pseudo, "training": trained, "seconds": seconds}

@@ -42,6 +42,17 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
     assert again["heldout"] == saved["heldout"]  # the same network: its evaluation is kept, not dropped
     assert not (tmp_path / "train" / "checkpoint.pt").exists()  # the resume state goes once model.pt is there
 
+    # labels of an earlier labeller (other settings in report.json) are made again, and the network trained again
+    report_file = pseudo_dir(tmp_path, recipe, "0000") / "report.json"
+    report = json.loads(report_file.read_text())
+    report["config"]["assign"]["max_size_ratio"] = None
+    report_file.write_text(json.dumps(report))
+    relabelled = main(tmp_path, recipe, evaluate=False)
+    assert json.loads(report_file.read_text())["config"]["assign"]["max_size_ratio"] == 1.25
+    assert (tmp_path / "train" / "model.pt").stat().st_mtime_ns != stamp
+    assert relabelled["training"]["steps"] == 8 and "pseudolabel" in relabelled["seconds"]
+    assert "heldout" not in relabelled  # the evaluation of the network trained on the old labels is dropped
+
     # Table 4's upper bound: every object's true centre
     truth_file = label_file(tmp_path, dataclasses.replace(recipe, labels="truth"), "0000")
     seq = load_sequence(clip_root(tmp_path, "0000"), "0000", require_labels=True)

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 from plyfile import PlyData
-from scene import labels, make_texture, render, street, write_kitti
+from scene import Car, Scene, labels, make_texture, render, street, write_kitti
 
 from model.formats.errors import FormatError
 from model.formats.kitti import KittiSequence, load_sequence
@@ -48,6 +48,26 @@ def test_moving_object_gets_no_label(street_run: tuple[PseudoLabels, Path]):
     assert DRIVING not in {lab.track_id for lab in result.labels}
     assert all(t.static for t in result.tracks if t.track_id in PARKED)
     assert result.report["tracks"] == 3 and result.report["tracks_labelled"] == 2
+
+
+def test_car_driving_ahead_is_refused_by_its_size(tmp_path: Path):
+    """A car driving ahead in the next lane at 0.23 m/frame, passed by the camera at 0.8 m/frame, triangulates
+    to a static phantom 0.8 / (0.8 - 0.23) = 1.4 times too far, consistent with every image: only its boxes,
+    1.4 times taller than a car there, give it away (the road test is switched off to show it)."""
+    scene = Scene([Car(1, (-3.5, 0.85, 12.0)), Car(4, (2.0, 0.85, 10.0), velocity=(0.0, 0.0, 0.23))])
+    config = PseudoLabelConfig()
+    config.assign = assign.AssignConfig(center="cuboid", max_sink=10.0, max_float=10.0)
+    result = run(from_kitti(load_sequence(write_kitti(scene, tmp_path / "ahead"), "0000")), tmp_path / "out", config)
+    tracks = {t.track_id: t for t in result.tracks}
+    lead = tracks[4]
+    assert lead.consistency >= config.assign.min_consistency  # the phantom projects over its boxes
+    assert lead.size_ratio > 1.4 and not lead.static
+    assert tracks[1].static and tracks[1].size_ratio < config.assign.max_size_ratio
+    assert {lab.track_id for lab in result.labels} == {1}
+    untested = assign.assign(from_kitti(load_sequence(tmp_path / "ahead", "0000")), result.points, result.clusters,
+                             dataclasses.replace(config.assign, max_size_ratio=None))
+    assert [t.track_id for t in untested if t.static] == [1, 4]
+    assert result.report["per_track"][1]["size_ratio"] == pytest.approx(lead.size_ratio, abs=1e-3)
 
 
 def test_barycentre_is_the_papers_target(street_run: tuple[PseudoLabels, Path], street_seq: KittiSequence):
