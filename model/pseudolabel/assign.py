@@ -273,15 +273,14 @@ def assign(clip: Clip, points: Points, clusters: list[np.ndarray], config: Assig
     for column, (_, c) in sorted(best.items()):
         track_id = int(tracks[column])
         xyz = points.xyz[clusters[c]]
-        size = CLASS_SIZES.get(classes[track_id]) if config.complete_hidden else None
-        world = target(xyz, config, viewpoint(points, clusters[c]), size)
+        dims = CLASS_SIZES.get(classes[track_id])
+        world = target(xyz, config, viewpoint(points, clusters[c]), dims if config.complete_hidden else None)
         share = consistency(clip, points, track_id, world, xyz, config)
         low = None if ground is None else \
             float(np.percentile(-(xyz @ ground[0] + ground[1]), config.low_percentile) / ground[2])
         grounded = low is None or -config.max_sink <= low and (low <= config.max_float or cut_at_bottom(clip, track_id))
-        height = CLASS_SIZES.get(classes[track_id], (None,))[0]
-        ratio = None if config.max_size_ratio is None or height is None else \
-            size_ratio(clip, points, track_id, world, height, config.min_depth)
+        ratio = None if config.max_size_ratio is None or dims is None else \
+            size_ratio(clip, points, track_id, world, dims[0], config.min_depth)
         sized = ratio is None or ratio <= config.max_size_ratio
         out.append(TrackLabel(track_id, c, world, len(clusters[c]), share, low, ratio,
                               share >= config.min_consistency and grounded and sized))

@@ -67,7 +67,8 @@ def test_car_driving_ahead_is_refused_by_its_size(tmp_path: Path):
     untested = assign.assign(from_kitti(load_sequence(tmp_path / "ahead", "0000")), result.points, result.clusters,
                              dataclasses.replace(config.assign, max_size_ratio=None))
     assert [t.track_id for t in untested if t.static] == [1, 4]
-    assert result.report["per_track"][1]["size_ratio"] == pytest.approx(lead.size_ratio, abs=1e-3)
+    reported = {t["track_id"]: t for t in result.report["per_track"]}
+    assert reported[4]["size_ratio"] == pytest.approx(lead.size_ratio, abs=1e-3) and not reported[4]["static"]
 
 
 def test_barycentre_is_the_papers_target(street_run: tuple[PseudoLabels, Path], street_seq: KittiSequence):
