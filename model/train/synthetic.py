@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-RECIPE_COMMAND = ".venv/bin/python -m model.train.synthetic --out {out} --labels {labels}"
+RECIPE_COMMAND = ".venv/bin/python -m model.train.synthetic --out {out} --labels {labels} --train-seed {seed}"
 
 
 @dataclass
@@ -200,8 +200,9 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
         for stale in ("model.pt", "checkpoint.pt"):
             (out / "train" / stale).unlink(missing_ok=True)
     trained = timed("train", train_network)
-    record: dict[str, Any] = {"command": RECIPE_COMMAND.format(out=out, labels=recipe.labels), "recipe": asdict(recipe),
-                              "pseudolabels": pseudo, "training": trained, "seconds": seconds}
+    command = RECIPE_COMMAND.format(out=out, labels=recipe.labels, seed=recipe.train.get("seed", 0))
+    record: dict[str, Any] = {"command": command, "recipe": asdict(recipe), "pseudolabels": pseudo,
+                              "training": trained, "seconds": seconds}
     if evaluate:
         from model.nets import load_model
         from model.track.evaluation import evaluate_clips, load_eval_clips
@@ -227,6 +228,10 @@ if __name__ == "__main__":
     parser.add_argument("--out", type=Path, default=Path("checkpoints/kitti-like"))
     parser.add_argument("--labels", choices=["sfm", "truth"], default="sfm",
                         help="3D supervision: SfM pseudo labels (the method) or the true centres (an upper bound)")
+    parser.add_argument("--train-seed", type=int, default=0,
+                        help="seed of the network's initialisation and batches (another training run of the same data)")
     parser.add_argument("--no-eval", action="store_true", help="stop after training")
     args = parser.parse_args()
-    main(args.out, SyntheticRecipe(labels=args.labels), evaluate=not args.no_eval)
+    recipe = SyntheticRecipe(labels=args.labels)
+    recipe.train["seed"] = args.train_seed
+    main(args.out, recipe, evaluate=not args.no_eval)
