@@ -26,21 +26,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from model.formats.pseudolabels import read_pseudo_labels
 from model.nets import load_model
-from model.track import ABLATIONS, make_config
+from model.track import ABLATIONS, make_config, parse_settings
 from model.track.evaluation import depth_scores, load_eval_clips, score_tracks, track_clips
 from model.train.synthetic import SyntheticRecipe, clip_root, pseudo_dir, pseudolabel, synthesise
 
 TARGETS = {"IDF1": 0.016, "MOTA": 0.011}  # the paper's margins of P3DTrack over its baseline (KITTI)
 PAPER_DEPTH = {"network": 0.049, "sfm_labels": 0.112}  # AbsRel on KITTI
-
-
-def setting(text: str) -> tuple[str, object]:
-    """KEY=VALUE of the command line: numbers and booleans as JSON, anything else (e.g. motion=kf2d) as text."""
-    key, _, value = text.partition("=")
-    try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
-        return key, value
 
 
 def main() -> None:
@@ -66,7 +57,7 @@ def main() -> None:
     from tabulate import tabulate
 
     torch.set_num_threads(2)
-    overrides = dict(setting(o) for o in args.overrides)
+    overrides = parse_settings(args.overrides)
     recipe = SyntheticRecipe(train_clips=0, heldout_clips=args.clips, frames=args.frames, seed=args.seed)
     paper = dataclasses.replace(recipe, sfm_width=recipe.width, sfm_height=recipe.height, sfm_center="barycentre")
     synthesise(args.work, recipe, print)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass
 from typing import Literal
 
@@ -87,3 +88,17 @@ def make_config(preset: str = "default", ablation: str | None = None, **override
     if unknown:
         raise ValueError(f"unknown tracker setting(s): {', '.join(sorted(unknown))}")
     return config.replace(**overrides)
+
+
+def parse_settings(items: list[str]) -> dict[str, object]:
+    """`key=value` settings of a command line: numbers and booleans as JSON, anything else (motion=kf2d) as text."""
+    settings: dict[str, object] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--set expects key=value, got {item!r}")
+        try:
+            settings[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            settings[key.strip()] = value.strip()
+    return settings

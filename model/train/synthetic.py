@@ -115,13 +115,11 @@ def pseudolabel(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, dict[
     reports = {}
     for name in recipe.all_clips():
         folder = pseudo_dir(out, recipe, name)
-        # labels made with other settings (an earlier version's labeller) are made again
-        if not (folder / "report.json").is_file() or \
-                json.loads((folder / "report.json").read_text()).get("config") != settings:
+        report = json.loads((folder / "report.json").read_text()) if (folder / "report.json").is_file() else {}
+        if report.get("config") != settings:  # none yet, or made with other settings (an earlier labeller)
             say(f"pseudo-label clip {name} at {recipe.sfm_width}x{recipe.sfm_height} ({recipe.sfm_center} centres)")
-            run(from_kitti(load_sequence(clip_root(out, name, sfm_size(recipe)), name, require_labels=True)), folder,
-                config)
-        report = json.loads((folder / "report.json").read_text())
+            report = run(from_kitti(load_sequence(clip_root(out, name, sfm_size(recipe)), name, require_labels=True)),
+                         folder, config).report
         reports[name] = {k: report[k] for k in ("points", "tracks", "tracks_labelled", "labels", "seconds_total")}
     return reports
 

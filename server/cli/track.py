@@ -18,21 +18,13 @@ class OutFormat(str, Enum):
 
 def tracker_config(config: str, ablation: str | None, settings: list[str]):
     """A preset name or a JSON file of settings, then an ablation row, then `--set key=value` pairs."""
-    from model.track import make_config
+    from model.track import make_config, parse_settings
 
     preset, overrides = config, {}
     if config.endswith(".json"):
         data = json.loads(Path(config).read_text())
         preset, overrides = data.pop("preset", "default"), data
-    for item in settings:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"--set expects key=value, got {item!r}")
-        try:
-            overrides[key.strip()] = json.loads(value)
-        except json.JSONDecodeError:
-            overrides[key.strip()] = value.strip()
-    return make_config(preset, ablation, **overrides)
+    return make_config(preset, ablation, **{**overrides, **parse_settings(settings)})
 
 
 def register(app: typer.Typer) -> None:
