@@ -122,13 +122,14 @@ class P3DTrackModel(nn.Module):
         boxes = det["boxes"].clone()
         boxes[:, 0::2] = boxes[:, 0::2].clamp(0, width)
         boxes[:, 1::2] = boxes[:, 1::2].clamp(0, height)
-        centers = feat3d = None
+        centers = feat3d = error = None
         if self.rep3d is not None:
-            c, _ = self.centers_at(out, det["index"][None])
+            c, logvar = self.centers_at(out, det["index"][None])
             centers = c[0].cpu().numpy()
             feat3d = self.rep3d.encode(c[0]).cpu().numpy()
+            error = logvar[0].exp().cpu().numpy()  # the uncertain-L1 loss makes sigma^2 the expected L1 error
         embeddings = self.embed(x[0], boxes).cpu().numpy()
         self.train(was_training)
         return Detections(boxes.cpu().numpy(), det["scores"].cpu().numpy(), det["classes"].cpu().numpy(),
-                          centers, embeddings, feat3d)
+                          centers, embeddings, feat3d, error)
 

@@ -71,7 +71,9 @@ def register(app: typer.Typer) -> None:
                     record: dict[str, object] = {
                         "frame": count, "name": name, "boxes": dets.boxes.astype(float).round(2).tolist(),
                         "scores": dets.scores.astype(float).round(4).tolist(), "classes": [classes[c] for c in dets.classes],
-                        "centers": None if dets.centers is None else dets.centers.astype(float).round(3).tolist()}
+                        "centers": None if dets.centers is None else dets.centers.astype(float).round(3).tolist(),
+                        "center_errors": None if dets.center_error is None
+                        else dets.center_error.astype(float).round(3).tolist()}
                     if features:
                         record["embeddings"] = dets.embeddings.astype(float).round(5).tolist()
                         record["feat3d"] = None if dets.feat3d is None else dets.feat3d.astype(float).round(5).tolist()

@@ -26,6 +26,7 @@ def test_train_then_infer(tiny_kitti: tuple[Path, Path], tmp_path: Path) -> None
         assert [f["name"] for f in frames] == ["000000", "000001", "000002", "000003"]
         first = frames[0]
         assert len(first["boxes"]) == len(first["centers"]) == len(first["embeddings"]) == len(first["feat3d"]) > 0
+        assert len(first["center_errors"]) == len(first["boxes"]) and min(first["center_errors"]) > 0
         assert set(first["classes"]) <= {"Car", "Pedestrian", "Cyclist"}
 
 
