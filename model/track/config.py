@@ -34,6 +34,12 @@ class TrackerConfig:
     # noisy measurement against a converged filter, and a lost tracklet, whose gate has widened, would take
     # the detection instead (docs/tracking.md).
     recent_iou: float = 0.0
+    # With the 3D gate and the box gate, a tracklet unmatched for more than a frame after at least this many
+    # matches (0: never) is box-gated on its box's place and height only, or passes for a detection
+    # overlapping its predicted box at `iou_threshold`: over a gap the box filter extrapolates the aspect
+    # ratio of a turning or truncated car far off, while the 3D gate and the appearance still hold it.
+    # Short tracklets are mostly false detections, which this would keep alive (docs/tracking.md).
+    lost_gate_hits: int = 0
     # 3D Kalman filter, metres and frames
     meas_std: float = 0.3  # noise of a measured centre across the line of sight
     meas_depth_rel: float = 0.02  # extra noise along the line of sight, per metre of depth
@@ -51,8 +57,8 @@ class TrackerConfig:
                 raise ValueError(f"{name} must lie in 0..1, got {getattr(self, name)}")
         if self.low_score > self.high_score:
             raise ValueError(f"low_score ({self.low_score}) is above high_score ({self.high_score})")
-        if self.min_hits < 1 or self.max_age < 0:
-            raise ValueError("min_hits must be at least 1 and max_age at least 0")
+        if self.min_hits < 1 or self.max_age < 0 or self.lost_gate_hits < 0:
+            raise ValueError("min_hits must be at least 1, max_age and lost_gate_hits at least 0")
 
     def replace(self, **changes: object) -> TrackerConfig:
         return dataclasses.replace(self, **changes)
@@ -67,9 +73,10 @@ PRESETS: dict[str, TrackerConfig] = {
     # and the centres' frame-to-frame jitter needs the default process noise. A small network's boxes
     # scored 0.1-0.15 are mostly off target, and a low-score box must overlap the tracklet's predicted box
     # as in ByteTrack; and a tracklet seen a frame ago may keep a box that overlaps it, whatever a jittery
-    # centre or a truncated box's aspect tells the gates (all chosen on validation clips).
+    # centre or a truncated box's aspect tells the gates, and a car back after a gap passes the box gate on
+    # its place and height, its 3D centre and appearance doing the rest (all chosen on validation clips).
     "kitti-mono": TrackerConfig(alpha=0.3, high_score=0.2, low_score=0.15, low_iou=0.5, box_gate=True,
-                                recent_iou=0.2),
+                                recent_iou=0.2, lost_gate_hits=15),
 }
 
 # The paper's ablation rows (Tables 2, 3 and 5), as changes to a preset.

@@ -132,8 +132,7 @@ class Tracker:
             if cfg.motion == "kf3d":
                 motion_ok &= ~(d2 > self.gate3d)
         if cfg.motion == "kf2d" or (cfg.motion == "kf3d" and cfg.box_gate):
-            diff = box_to_xyah(dets.boxes.astype(np.float64))[None] - self.kfbox.x[:, None]
-            motion_ok &= (diff**2 / self.sbox[:, None]).sum(axis=2) <= self.gate2d
+            motion_ok &= self._box_gate(dets, iou)
         if cfg.recent_iou > 0:
             seen = (self.since == 1)[:, None]
             motion_ok |= seen & (iou >= cfg.recent_iou)
@@ -154,6 +153,19 @@ class Tracker:
         else:
             sim = np.where(np.isnan(sim3d), appearance, cfg.alpha * sim3d + (1 - cfg.alpha) * appearance)
         return sim, allowed, appearance_ok
+
+    def _box_gate(self, dets: Detections, iou: np.ndarray) -> np.ndarray:
+        """Pairs (T, N) inside the box filter's gate; with `lost_gate_hits`, a lost tracklet the 3D gate
+        also judges needs only its box's place and height (three dimensions, the 3D gate's quantile) or the
+        IoU stage's overlap."""
+        cfg = self.config
+        diff = box_to_xyah(dets.boxes.astype(np.float64))[None] - self.kfbox.x[:, None]
+        part = diff**2 / self.sbox[:, None]
+        ok = part.sum(axis=2) <= self.gate2d
+        if cfg.motion == "kf3d" and cfg.lost_gate_hits > 0 and dets.centers is not None:
+            lost = (self.since > 1) & self.has3d & (self.book[:, 2] >= cfg.lost_gate_hits)
+            ok[lost] = (part[lost][..., [0, 1, 3]].sum(axis=2) <= self.gate3d) | (iou[lost] >= cfg.iou_threshold)
+        return ok
 
     def _boxes(self) -> np.ndarray:
         """Where each tracklet's box is expected this frame: the box filter's prediction, or its last box."""

@@ -212,6 +212,21 @@ def test_batched_kalman_filters_match_filterpy():
     np.testing.assert_allclose(box.s[0, 1], ref_box.x[4:], atol=1e-9)
 
 
+@pytest.mark.parametrize("seen, lost_gate_hits, same_id", [(15, 0, False), (15, 10, True), (5, 10, False)])
+def test_a_car_back_after_a_gap_with_another_box_shape_keeps_its_id_when_its_tracklet_is_long(
+        seen: int, lost_gate_hits: int, same_id: bool):
+    """A parked car, seen for `seen` frames, is missed for 5 and comes back at the same 3D place and the same
+    box centre and height, but half as wide (truncated, say): the box gate refuses the aspect ratio, unless
+    a lost tracklet with enough matches is gated on its box's place and height only."""
+    scene = {f: dets([box_at(450)], centers=[[0.0, 0.0, 20.0]]) for f in range(seen)}
+    scene.update({f: dets([[435.0, 170.0, 465.0, 230.0]], centers=[[0.0, 0.0, 20.0]])
+                  for f in range(seen + 5, seen + 10)})
+    config = make_config("default", box_gate=True, min_hits=1, lost_gate_hits=lost_gate_hits)
+    states, _ = track_sequence(Tracker(config), scene, seen + 10)
+    ids = {s.frame: s.track_id for s in states}
+    assert (ids[seen + 9] == ids[0]) == same_id
+
+
 @pytest.mark.parametrize("box_gate", [False, True])
 def test_box_gate_keeps_a_different_box_at_a_nearby_depth_from_taking_over_a_track(box_gate: bool):
     """Object A leaves; B appears 1 m behind it (inside the 3D gate, as a noisy monocular depth allows) with
