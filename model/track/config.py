@@ -34,8 +34,8 @@ class TrackerConfig:
     # noisy measurement against a converged filter, and a lost tracklet, whose gate has widened, would take
     # the detection instead (docs/tracking.md).
     recent_iou: float = 0.0
-    # With the 3D gate and the box gate, a tracklet unmatched for more than a frame after at least this many
-    # matches (0: never) is box-gated on its box's place and height only, or passes for a detection
+    # With the 3D gate and the box gate, a tracklet missed in one frame or more, after at least this many
+    # matches (0: never), is box-gated on its box's place and height only, or passes for a detection
     # overlapping its predicted box at `iou_threshold`: over a gap the box filter extrapolates the aspect
     # ratio of a turning or truncated car far off, while the 3D gate and the appearance still hold it.
     # Short tracklets are mostly false detections, which this would keep alive (docs/tracking.md).
