@@ -34,6 +34,10 @@ class TrackerConfig:
     # noisy measurement against a converged filter, and a lost tracklet, whose gate has widened, would take
     # the detection instead (docs/tracking.md).
     recent_iou: float = 0.0
+    # Such a tracklet passes the appearance gate too for a detection overlapping its predicted box at this IoU
+    # or more (0: off): a car half hidden by another looks unlike its average, but a box that close to where
+    # it was a frame ago is itself (ByteTrack's second stage matches at IoU 0.5 alone).
+    recent_appearance_iou: float = 0.0
     # With the 3D gate and the box gate, a tracklet missed in one frame or more, after at least this many
     # matches (0: never), is box-gated on its box's place and height only, or passes for a detection
     # overlapping its predicted box at `iou_threshold`: over a gap the box filter extrapolates the aspect
@@ -52,7 +56,7 @@ class TrackerConfig:
         if self.motion not in ("none", "kf2d", "kf3d"):
             raise ValueError(f"motion must be none, kf2d or kf3d, got {self.motion!r}")
         for name in ("alpha", "appearance_gate", "high_score", "low_score", "iou_threshold", "low_iou",
-                     "recent_iou", "gate_prob"):
+                     "recent_iou", "recent_appearance_iou", "gate_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must lie in 0..1, got {getattr(self, name)}")
         if self.low_score > self.high_score:
@@ -73,10 +77,11 @@ PRESETS: dict[str, TrackerConfig] = {
     # and the centres' frame-to-frame jitter needs the default process noise. A small network's boxes
     # scored 0.1-0.15 are mostly off target, and a low-score box must overlap the tracklet's predicted box
     # as in ByteTrack; and a tracklet seen a frame ago may keep a box that overlaps it, whatever a jittery
-    # centre or a truncated box's aspect tells the gates, and a car back after a gap passes the box gate on
-    # its place and height, its 3D centre and appearance doing the rest (all chosen on validation clips).
+    # centre, a truncated box's aspect or (at IoU 0.5) a half-hidden car's appearance tells the gates, and a
+    # car back after a gap passes the box gate on its place and height, its 3D centre and appearance doing
+    # the rest (all chosen on validation clips).
     "kitti-mono": TrackerConfig(alpha=0.3, high_score=0.2, low_score=0.15, low_iou=0.5, box_gate=True,
-                                recent_iou=0.2, lost_gate_hits=15),
+                                recent_iou=0.2, recent_appearance_iou=0.5, lost_gate_hits=15),
 }
 
 # The paper's ablation rows (Tables 2, 3 and 5), as changes to a preset.

@@ -133,8 +133,8 @@ class Tracker:
                 motion_ok &= ~(d2 > self.gate3d)
         if cfg.motion == "kf2d" or (cfg.motion == "kf3d" and cfg.box_gate):
             motion_ok &= self._box_gate(dets, iou)
+        seen = (self.since == 1)[:, None]
         if cfg.recent_iou > 0:
-            seen = (self.since == 1)[:, None]
             motion_ok |= seen & (iou >= cfg.recent_iou)
         geometry = PairGeometry(d2, cam, self.s3d_spread if d2 is not None else None, motion_ok)
         scores = self.scorer.scores(self.tracks, dets, geometry, cfg)
@@ -142,6 +142,8 @@ class Tracker:
         appearance_ok = np.ones(shape, bool)
         if scores.appearance_gate is not None:
             appearance_ok = scores.appearance_gate >= cfg.appearance_gate
+            if cfg.recent_appearance_iou > 0:
+                appearance_ok |= seen & (iou >= cfg.recent_appearance_iou)
         allowed = motion_ok & appearance_ok
         if appearance is None and sim3d is None:
             sim = iou

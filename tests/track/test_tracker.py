@@ -238,6 +238,22 @@ def test_box_gate_keeps_a_different_box_at_a_nearby_depth_from_taking_over_a_tra
     assert (ids[13] != ids[0]) == box_gate
 
 
+@pytest.mark.parametrize("setting, gap, same_id", [(0.0, 0, False), (0.5, 0, True), (0.5, 2, False)])
+def test_a_car_that_looks_different_in_its_own_place_keeps_its_id_only_if_seen_a_frame_ago(
+        setting: float, gap: int, same_id: bool):
+    """A car's embedding turns orthogonal to its average (half hidden behind another, say) while its box
+    stays where it was: the appearance gate refuses it, unless `recent_appearance_iou` lets a tracklet
+    matched a frame ago keep a box overlapping its predicted one. After a gap it does not apply."""
+    scene = {f: dets([box_at(450)], centers=[[0.0, 0.0, 20.0]], embeddings=[[1, 0, 0, 0]]) for f in range(10)}
+    start = 10 + gap
+    scene.update({f: dets([box_at(450)], centers=[[0.0, 0.0, 20.0]], embeddings=[[0, 1, 0, 0]])
+                  for f in range(start, start + 3)})
+    config = make_config("default", min_hits=1, recent_appearance_iou=setting)
+    states, _ = track_sequence(Tracker(config), scene, start + 3)
+    ids = {s.frame: s.track_id for s in states}
+    assert (ids[start] == ids[0]) == same_id
+
+
 @pytest.mark.parametrize("recent_iou", [0.0, 0.5])
 def test_a_track_seen_a_frame_ago_keeps_its_box_when_the_gates_refuse_its_new_shape(recent_iou: float):
     """A's box widens by half (a car leaving the image, say): the box gate, converged on A's square box,
