@@ -30,9 +30,9 @@ class TrackerConfig:
     motion: Motion = "kf3d"  # motion gate: none, a 2D box Kalman filter, or the 3D Kalman filter
     box_gate: bool = False  # with kf3d, the 2D box filter gates too (for noisy monocular depth; see "kitti-mono")
     # A tracklet matched in the previous frame passes the motion gates for a detection overlapping its
-    # predicted box at this IoU or more (0: off); the appearance gate still applies. The gates judge one
-    # noisy measurement against a converged filter, and a lost tracklet, whose gate has widened, would take
-    # the detection instead (docs/tracking.md).
+    # predicted box at this IoU or more (0: off); the appearance gate still applies (but see the next
+    # setting). The gates judge one noisy measurement against a converged filter, and a lost tracklet, whose
+    # gate has widened, would take the detection instead (docs/tracking.md).
     recent_iou: float = 0.0
     # Such a tracklet passes the appearance gate too for a detection overlapping its predicted box at this IoU
     # or more (0: off): a car half hidden by another looks unlike its average, but a box that close to where
