@@ -9,6 +9,10 @@ association only; tracker preset `kitti-mono`). Scored with TrackEval's Kitti2DB
     .venv/bin/python bench/learned_tracking.py [--checkpoint checkpoints/kitti-like/train/model.pt]
         [--compare NAME=CKPT ...] [--rows baseline +3d ...] [--clips 4] [--frames 100]
 
+The rows with the GNN but no 3D ("+gnn", "2d_feature_*") take their association from the network
+the recipe trains without 3D on the same frozen detector and ReID (`train-no3d/model.pt` beside the
+checkpoint, `--no3d-checkpoint`), as the paper trains a network without 3D for them.
+
 `--compare` adds the "+3d" row and the depth of other checkpoints on the same clips (Table 4: the
 3D representation learned from other 3D supervision, e.g. `make checkpoint LABELS=truth`). The depth
 table also scores the centres the full tracker's tracks carry (the network's, Kalman-filtered).
@@ -37,6 +41,9 @@ PAPER_DEPTH = {"network": 0.049, "sfm_labels": 0.112}  # AbsRel on KITTI
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", type=Path, default=Path("checkpoints/kitti-like/train/model.pt"))
+    parser.add_argument("--no3d-checkpoint", type=Path, default=None,
+                        help="association of the GNN rows without 3D (default: train-no3d/model.pt beside "
+                             "--checkpoint's train/ folder)")
     parser.add_argument("--compare", nargs="*", default=[], metavar="NAME=CKPT")
     parser.add_argument("--rows", nargs="*", default=list(ABLATIONS), help="ablation rows of the main checkpoint "
                         "(baseline and +3d are always run: the targets compare them)")
@@ -53,6 +60,9 @@ def main() -> None:
     args = parser.parse_args()
     if not args.checkpoint.is_file():
         sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about 40 minutes on 2 CPU cores)")
+    no3d_path = args.no3d_checkpoint or args.checkpoint.parents[1] / "train-no3d" / "model.pt"
+    if not no3d_path.is_file():
+        sys.exit(f"no network without 3D at {no3d_path}: `make checkpoint` trains it after the main one")
     import torch
     from tabulate import tabulate
 
@@ -67,6 +77,8 @@ def main() -> None:
     sources = [(clip_root(args.work, n), n, pseudo_dir(args.work, recipe, n) / "labels.txt") for n in names]
     paper_labels = [read_pseudo_labels(pseudo_dir(args.work, paper, n) / "labels.txt", args.frames) for n in names]
     checkpoints = {"P3DTrack": args.checkpoint, **dict(c.split("=", 1) for c in args.compare)}
+    no3d = load_model(no3d_path)
+    no3d.association.cap = min(no3d.association.cap, args.match_cap)
     results: dict[str, dict] = {}
     for label, path in checkpoints.items():
         model = load_model(path)
@@ -75,7 +87,8 @@ def main() -> None:
         rows = dict.fromkeys(["baseline", *args.rows, "+3d"]) if label == "P3DTrack" else ("+3d",)
         tracking, tracked = {}, {}
         for row in rows:
-            tracked[row] = track_clips(clips, model, make_config("kitti-mono", row, **overrides))
+            config = make_config("kitti-mono", row, **overrides)
+            tracked[row] = track_clips(clips, no3d if config.use_gnn and not config.use_3d else model, config)
             tracking[row] = score_tracks(clips, tracked[row], model)
             print(f"{label} {row}: HOTA {100 * tracking[row]['HOTA']:.2f}", flush=True)
         depth = depth_scores(clips, tracked["+3d"])
@@ -86,8 +99,8 @@ def main() -> None:
 
     frames = args.clips * args.frames
     print(f"\n{args.clips} held-out kitti-like clips x {args.frames} frames ({frames} frames, "
-          f"{recipe.width}x{recipe.height}), class car, checkpoint {args.checkpoint}, QP cap {args.match_cap}, "
-          f"kitti-mono {overrides or ''}")
+          f"{recipe.width}x{recipe.height}), class car, checkpoint {args.checkpoint} (GNN rows without 3D: "
+          f"{no3d_path}), QP cap {args.match_cap}, kitti-mono {overrides or ''}")
     table = [[f"{label} {row}", *(100 * m[k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")), int(m["IDSW"])]
              for label, r in results.items() for row, m in r["tracking"].items()]
     print(tabulate(table, headers=["row", "HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW"], floatfmt=".2f"))

@@ -215,7 +215,7 @@ def main() -> None:
           f", torch {torch.__version__}")
 
     full = P3DTrackModel(NetConfig.full()).to(device).eval()
-    base = P3DTrackModel(NetConfig.full(with_3d=False)).to(device).eval()
+    base = P3DTrackModel(NetConfig.full(with_3d=False, gnn_layers=0)).to(device).eval()
     count = lambda m: sum(p.numel() for p in m.parameters()) / 1e6
     print("\nparameters (M)           ours    paper")
     print(f"  full P3DTrack       {full.detector_parameters() / 1e6:8.2f}    24.42")

@@ -12,13 +12,13 @@ class NetConfig:
     levels: tuple[int, ...] = (1, 1, 1, 2, 2, 1)
     channels: tuple[int, ...] = (16, 32, 64, 128, 256, 512)
     head_conv: int = 256
-    with_3d: bool = True  # False: the baseline without 3DRL and GNN (appearance-only association)
+    with_3d: bool = True  # False: no 3DRL, the association sees appearance alone (with gnn_layers=0: the baseline)
     rep3d_hidden: int = 256
     feat3d_dim: int = 512
     reid_layers: tuple[int, ...] = (3, 4, 6, 3)  # ResNet-50; four 1s give a tiny basic-block ResNet
     reid_dim: int = 512
     reid_size: tuple[int, int] = (128, 128)  # crop height, width
-    gnn_layers: int = 1
+    gnn_layers: int = 1  # 0: no GNN, the matching runs on the raw features
     gnn_hidden: int = 1024
     match_eps: float = 1.0
     match_cap: int = 1600  # n*m above this: linear assignment instead of the QP

@@ -40,8 +40,8 @@ class P3DTrackModel(nn.Module):
         self.rep3d = Rep3D(c, config.rep3d_hidden, config.feat3d_dim) if config.with_3d else None
         self.reid = ReIDNet(config.reid_layers, config.reid_dim)
         dim = config.reid_dim + (config.feat3d_dim if config.with_3d else 0)
-        self.association = AssociationHead(dim, config.gnn_hidden, config.gnn_layers if config.with_3d else 0,
-                                           config.match_eps, config.match_cap)
+        self.association = AssociationHead(dim, config.gnn_hidden, config.gnn_layers, config.match_eps,
+                                           config.match_cap)
 
     @property
     def device(self) -> torch.device:

@@ -5,7 +5,10 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, fields
 
-STAGES = ("reid", "det", "3drl", "assoc")
+STAGES = ("reid", "det", "3drl", "assoc")  # the paper's schedule, in order
+# The association head alone (GNN and matching) on a trained, frozen detector and ReID: how the "+ GNN"
+# ablation's network without 3D is made from the full one (model.train.synthetic).
+EXTRA_STAGES = ("gnn",)
 
 
 def _scalar(raw: str) -> object:
@@ -22,6 +25,7 @@ class TrainConfig:
     epochs_det: int = 40  # paper, KITTI: 40 + 20 + 5 (Waymo: 6 + 1 + 4)
     epochs_3drl: int = 20
     epochs_assoc: int = 5
+    epochs_gnn: int = 5
     max_steps: int | None = None  # per stage; caps smoke runs and tests
     lr: float = 8e-5
     betas: tuple[float, float] = (0.9, 0.999)
@@ -53,9 +57,9 @@ class TrainConfig:
     net: str = "full"  # NetConfig preset: full | small | tiny
 
     def __post_init__(self) -> None:
-        unknown = [s for s in self.stages if s not in STAGES]
+        unknown = [s for s in self.stages if s not in STAGES + EXTRA_STAGES]
         if unknown:
-            raise ValueError(f"unknown training stage(s) {unknown}; stages are {', '.join(STAGES)}")
+            raise ValueError(f"unknown training stage(s) {unknown}; stages are {', '.join(STAGES + EXTRA_STAGES)}")
         if self.batch_size < 1 or self.max_objects < 1 or self.pair_gap < 1:
             raise ValueError("batch_size, max_objects and pair_gap must be at least 1")
         if self.input_size[0] % 32 or self.input_size[1] % 32:

@@ -37,6 +37,7 @@ TRAINABLE = {  # parameter-name prefixes each stage updates; the rest stays froz
     "det": ("backbone.", "heads."),
     "3drl": ("backbone.", "heads.", "rep3d.mlp."),
     "assoc": ("backbone.", "heads.", "rep3d.", "association."),
+    "gnn": ("association.",),
 }
 
 
@@ -95,6 +96,11 @@ def set_trainable(model: nn.Module, stage: str) -> list[nn.Parameter]:
     return params
 
 
+# What a network with another 3D or GNN layout than its starting checkpoint's starts afresh; the rest
+# (backbone, heads, ReID) must fit exactly.
+LAYOUT_PARTS = ("rep3d.", "association.")
+
+
 def init_model(net: NetConfig, init_weights: str | Path | None) -> P3DTrackModel:
     """A fresh model, optionally starting from a P3DTrack checkpoint or a CenterNet/FairMOT DLA-34 file."""
     model = P3DTrackModel(net)
@@ -107,7 +113,12 @@ def init_model(net: NetConfig, init_weights: str | Path | None) -> P3DTrackModel
             raise
         load_backbone_weights(model, init_weights)
         return model
-    load_state(init_weights, model, payload["model"])
+    state = payload["model"]
+    start = payload["net_config"]
+    if (start.get("with_3d"), start.get("gnn_layers")) != (net.with_3d, net.gnn_layers):
+        state = {**{k: v for k, v in state.items() if not k.startswith(LAYOUT_PARTS)},
+                 **{k: v for k, v in model.state_dict().items() if k.startswith(LAYOUT_PARTS)}}
+    load_state(init_weights, model, state)
     return model
 
 
@@ -146,7 +157,7 @@ class Trainer:
             self.bank = CropBank(self.clips, self.cfg, self.model.config)
             per_epoch = self.bank.steps_per_epoch(self.cfg.reid_ids_per_batch)
         else:
-            ds = FrameDataset(self.clips, self.cfg, self.model.config, pairs=stage == "assoc")
+            ds = FrameDataset(self.clips, self.cfg, self.model.config, pairs=stage in ("assoc", "gnn"))
             self.datasets[stage] = ds
             per_epoch = math.ceil(len(ds) / (self.cfg.batch_size * self.rt.world))
         steps = self.cfg.epochs(stage) * per_epoch
@@ -217,7 +228,7 @@ class Trainer:
         sums: dict[str, float] = {}
         counted = 0
         step = start
-        self.model.train()
+        self.model.train(stage != "gnn")  # the gnn stage's frozen detector keeps its batch-norm statistics
         for epoch, batch in self._batches(stage, start):
             if step >= total:
                 break

@@ -35,7 +35,8 @@ def matching_targets(track_t: torch.Tensor, track_d: torch.Tensor, mask_t: torch
 
 
 class P3DTrackLoss(nn.Module):
-    """Loss of one stage: det (heatmap, box, offset, depth), 3drl (+ L3D), assoc (+ association BCE)."""
+    """Loss of one stage: det (heatmap, box, offset, depth), 3drl (+ L3D), assoc (+ association BCE), gnn (the
+    association BCE alone)."""
 
     def __init__(self, model: P3DTrackModel, cfg: TrainConfig):
         super().__init__()
@@ -44,6 +45,8 @@ class P3DTrackLoss(nn.Module):
 
     def forward(self, batch: dict[str, torch.Tensor], stage: str) -> dict[str, torch.Tensor]:
         cfg, model = self.cfg, self.model
+        if stage == "gnn":
+            return self.gnn_stage(batch)
         stride = model.config.stride
         out = model(batch["image"])
         ind, mask = batch["ind"], batch["mask"].float()
@@ -69,6 +72,16 @@ class P3DTrackLoss(nn.Module):
             weights["assoc"] = cfg.w_assoc
         parts["total"] = sum(weights[k] * parts[k] for k in weights)
         return parts
+
+    def gnn_stage(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The association loss alone, on the frozen network's 3D centres when it has a 3DRL; a network
+        without one never runs its backbone here (the ReID crops come from the images)."""
+        centers = None
+        if self.model.rep3d is not None:
+            with torch.no_grad():
+                centers = self.model.centers_at(self.model(batch["image"]), batch["ind"])[0]
+        assoc, f1 = self.association_loss(batch, centers)
+        return {"assoc": assoc, "match_f1": f1, "total": self.cfg.w_assoc * assoc}
 
     def association_loss(self, batch: dict[str, torch.Tensor],
                          centers: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:

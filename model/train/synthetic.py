@@ -1,6 +1,6 @@
 """A P3DTrack checkpoint trained on generated `kitti-like` clips, with this library alone (no service).
 
-    synthesise -> pseudo-label (SfM) -> train -> evaluate on held-out clips
+    synthesise -> pseudo-label (SfM) -> train -> train the GNN without 3D -> evaluate on held-out clips
 
     .venv/bin/python -m model.train.synthetic --out checkpoints/kitti-like      (`make checkpoint`)
 
@@ -12,6 +12,8 @@ labeller settings than the recipe's are made again, and the network is then trai
     OUT/clips-WxH/NNNN/training/...  the same clips at the labeller's resolution (KITTI's 1242x375)
     OUT/pseudo-WxH-CENTRE/NNNN/labels.txt   SfM pseudo labels (+ points.ply, report.json) of every clip
     OUT/train/model.pt               the checkpoint (+ log.jsonl); `load_model` reads it
+    OUT/train-no3d/model.pt          the same detector and ReID, no 3DRL, and a GNN trained on appearance
+                                     alone: the "+ GNN" ablation rows' association (bench/learned_tracking.py)
     OUT/metrics.json                 the recipe, the training losses and the held-out evaluation
 """
 
@@ -53,7 +55,7 @@ class SyntheticRecipe:
     nms_iou: float = 0.3
     train: dict[str, Any] = field(default_factory=lambda: {
         "batch_size": 4, "input_size": [192, 640], "lr": 1e-3, "reid_lr": 1e-3, "warmup_iters": 100,
-        "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 8, "epochs_3drl": 4, "epochs_assoc": 4,
+        "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 8, "epochs_3drl": 4, "epochs_assoc": 4, "epochs_gnn": 4,
         "reid_max_crops_per_track": 8, "max_objects": 24, "checkpoint_every": 100,
     })
 
@@ -166,6 +168,34 @@ def train_network(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, Any
     return {"steps": result.steps, "losses": result.metrics}
 
 
+def train_gnn_without_3d(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, Any]:
+    """The paper's "+ GNN" row trains its network without 3D; here the trained network's detector and
+    ReID are kept (frozen) and only a new association head learns, on appearance alone, so that the
+    ablation rows still re-link the same detections."""
+    from model.nets import NetConfig, read_checkpoint
+    from model.train import TrainConfig, clip_from_kitti, train
+
+    final = out / "train-no3d" / "model.pt"
+    if final.is_file():
+        payload = read_checkpoint(final)
+        return {"steps": payload["step"], "losses": payload.get("metrics", {})}
+    start = out / "train" / "model.pt"
+    net = NetConfig.from_dict({**read_checkpoint(start)["net_config"], "with_3d": False})
+    cfg = TrainConfig.from_dict({**TrainConfig().to_dict(), **recipe.train, "net": recipe.net, "stages": ["gnn"]})
+    names, _ = recipe.clip_names()
+    clips = [clip_from_kitti(clip_root(out, n), n, net.classes) for n in names]
+    last = [0.0]
+
+    def progress(fraction: float, stage: str) -> None:
+        if fraction - last[0] >= 0.05 or fraction >= 1.0:
+            last[0] = fraction
+            say(f"train {fraction:4.0%} {stage} (no 3D)")
+
+    result = train(clips, cfg, final.parent, net_config=net, init_weights=start, resume=True, progress=progress)
+    (final.parent / "checkpoint.pt").unlink(missing_ok=True)
+    return {"steps": result.steps, "losses": result.metrics}
+
+
 def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True) -> dict[str, Any]:
     """Run (or finish) every stage; returns what OUT/metrics.json records."""
     recipe = recipe or SyntheticRecipe()
@@ -198,9 +228,13 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
         for stale in ("model.pt", "checkpoint.pt"):
             (out / "train" / stale).unlink(missing_ok=True)
     trained = timed("train", train_network)
+    if "train" in ran:  # a new network: the ablation network made from the old one is stale
+        for stale in ("model.pt", "checkpoint.pt"):
+            (out / "train-no3d" / stale).unlink(missing_ok=True)
+    ablation = timed("train_no3d", train_gnn_without_3d)
     command = RECIPE_COMMAND.format(out=out, labels=recipe.labels, seed=recipe.train.get("seed", 0))
     record: dict[str, Any] = {"command": command, "recipe": asdict(recipe), "pseudolabels": pseudo,
-                              "training": trained, "seconds": seconds}
+                              "training": trained, "training_no3d": ablation, "seconds": seconds}
     if evaluate:
         from model.nets import load_model
         from model.track.evaluation import evaluate_clips, load_eval_clips

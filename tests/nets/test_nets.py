@@ -19,13 +19,14 @@ def _count(module: torch.nn.Module) -> int:
 def test_full_model_parameter_counts() -> None:
     """Paper: 24.42 M (full) vs 22.65 M (baseline); both counts exclude the separate ReID ResNet-50."""
     full = P3DTrackModel(NetConfig.full())
-    base = P3DTrackModel(NetConfig.full(with_3d=False))
+    base = P3DTrackModel(NetConfig.full(with_3d=False, gnn_layers=0))
     assert _count(full.backbone) == 18_571_440  # DLA-34 (15.27 M) + DLA-up + IDA-up
     assert _count(full.backbone.base) == 15_270_832
     assert abs(full.detector_parameters() / 1e6 - 24.42) < 0.1
     assert abs(base.detector_parameters() / 1e6 - 22.65) < 0.5
     assert 23.0e6 < _count(full.reid) < 26.0e6  # ResNet-50 trunk 23.5 M + FC 2048 -> 512
     assert base.rep3d is None and base.association.gnn is None
+    assert P3DTrackModel(NetConfig.tiny(with_3d=False)).association.gnn is not None  # GNN on appearance alone
 
 
 def test_tiny_forward_shapes() -> None:

@@ -33,6 +33,12 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
     assert depth["network"]["all"]["count"] >= depth["network_on_sfm_labelled"]["all"]["count"]
     model = load_model(tmp_path / "train" / "model.pt")
     assert model.config.classes == ("Car", "Pedestrian", "Cyclist")
+    # the "+ GNN" rows' network: the same detector, no 3DRL, its own association head
+    assert saved["training_no3d"]["steps"] == 2 and set(saved["training_no3d"]["losses"]) == {"gnn"}
+    no3d = load_model(tmp_path / "train-no3d" / "model.pt")
+    assert no3d.rep3d is None and no3d.association.gnn is not None
+    assert all(v.equal(no3d.state_dict()[k]) for k, v in model.state_dict().items() if k.startswith("backbone."))
+    no3d_stamp = (tmp_path / "train-no3d" / "model.pt").stat().st_mtime_ns
 
     stamp = (tmp_path / "train" / "model.pt").stat().st_mtime_ns
     again = main(tmp_path, recipe, evaluate=False)  # every stage's output is there: nothing is redone
@@ -50,6 +56,7 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
     relabelled = main(tmp_path, recipe, evaluate=False)
     assert json.loads(report_file.read_text())["config"]["assign"]["max_size_ratio"] == 1.25
     assert (tmp_path / "train" / "model.pt").stat().st_mtime_ns != stamp
+    assert (tmp_path / "train-no3d" / "model.pt").stat().st_mtime_ns != no3d_stamp  # made from the new network
     assert relabelled["training"]["steps"] == 8 and "pseudolabel" in relabelled["seconds"]
     assert "heldout" not in relabelled  # the evaluation of the network trained on the old labels is dropped
 

@@ -13,6 +13,7 @@ from model.formats.errors import FormatError
 from model.nets import NetConfig, P3DTrackModel, load_backbone_weights, load_model, save_checkpoint
 from model.train import TrainConfig, clip_from_kitti, train
 from model.train.data import FrameDataset, collate
+from model.train.engine import init_model
 from model.train.losses import P3DTrackLoss
 from model.train.reid import CropBank, batch_hard_triplet
 
@@ -155,3 +156,34 @@ def test_losses_run_under_mixed_precision_autocast(tiny_kitti: tuple[Path, Path]
     parts["total"].backward()
     assert model.association.alpha.grad is not None and torch.isfinite(model.association.alpha.grad)
     assert model.backbone.base.base_layer[0].weight.grad.abs().sum() > 0
+
+
+def test_the_gnn_stage_trains_a_network_without_3d_on_the_full_ones_frozen_detector(
+        tiny_kitti: tuple[Path, Path], tmp_path: Path) -> None:
+    """The "+ GNN" ablation network: the full network's detector and ReID, no 3DRL, its own association head."""
+    root, pseudo = tiny_kitti
+    net = NetConfig.tiny()
+    clip = clip_from_kitti(root, "0000", net.classes, pseudo)
+    cfg = TrainConfig.tiny(stages=("reid", "det", "3drl", "assoc"), max_steps=2, seed=1, pair_gap=1, flip_p=0.0)
+    full = train([clip], cfg, tmp_path / "full").model
+    no3d = NetConfig.tiny(with_3d=False)
+    gnn_cfg = TrainConfig.tiny(stages=("gnn",), max_steps=8, lr=1e-2, warmup_iters=1, seed=1, pair_gap=1, flip_p=0.0)
+    batch = collate([FrameDataset([clip], gnn_cfg, no3d, pairs=True)[i] for i in range(2)])
+    torch.manual_seed(gnn_cfg.seed)  # as `train` seeds before it builds the model: the run's starting point
+    start = init_model(no3d, tmp_path / "full" / "model.pt")
+    with torch.no_grad():
+        before = float(P3DTrackLoss(start, gnn_cfg)(batch, "gnn")["assoc"])
+
+    result = train([clip], gnn_cfg, tmp_path / "no3d", net_config=no3d, init_weights=tmp_path / "full" / "model.pt")
+    model = result.model
+    assert model.rep3d is None and model.association.gnn is not None
+    kept = {k: v for k, v in full.state_dict().items() if not k.startswith(("rep3d.", "association."))}
+    own = model.state_dict()
+    assert set(kept) == {k for k in own if not k.startswith("association.")}
+    assert all(torch.equal(own[k], v) for k, v in kept.items()), "the frozen detector or ReID changed"
+    with torch.no_grad():
+        after = float(P3DTrackLoss(model, gnn_cfg)(batch, "gnn")["assoc"])
+    assert after < before and set(result.metrics) == {"gnn"}
+    with pytest.raises(FormatError, match="weights do not fit"):
+        train([clip], gnn_cfg, tmp_path / "wider", net_config=NetConfig.tiny(with_3d=False, head_conv=8),
+              init_weights=tmp_path / "full" / "model.pt")
