@@ -142,20 +142,21 @@ def label_file(out: Path, recipe: SyntheticRecipe, name: str) -> Path:
     return path
 
 
-def train_network(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, Any]:
-    from model.nets import NetConfig
+def _train_into(folder: Path, out: Path, recipe: SyntheticRecipe, say: Any, net: Any, with_labels: bool,
+                init: Path | None = None, **options: Any) -> dict[str, Any]:
+    """Train (or resume) a network on the recipe's training clips into `folder`, with their 3D labels or
+    without; a finished run (model.pt there) is read, not redone. `options`: TrainConfig values."""
+    from model.nets import read_checkpoint
     from model.train import TrainConfig, clip_from_kitti, train
 
-    final = out / "train" / "model.pt"
+    final = folder / "model.pt"
     if final.is_file():
-        from model.nets import read_checkpoint
-
         payload = read_checkpoint(final)
         return {"steps": payload["step"], "losses": payload.get("metrics", {})}
-    cfg = TrainConfig.from_dict({**TrainConfig().to_dict(), **recipe.train, "net": recipe.net})
-    net = NetConfig.preset(recipe.net, nms_iou=recipe.nms_iou)
+    cfg = TrainConfig.from_dict({**TrainConfig().to_dict(), **recipe.train, "net": recipe.net, **options})
     names, _ = recipe.clip_names()
-    clips = [clip_from_kitti(clip_root(out, n), n, net.classes, label_file(out, recipe, n)) for n in names]
+    clips = [clip_from_kitti(clip_root(out, n), n, net.classes, label_file(out, recipe, n) if with_labels else None)
+             for n in names]
     last = [0.0]
 
     def progress(fraction: float, stage: str) -> None:
@@ -163,9 +164,15 @@ def train_network(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, Any
             last[0] = fraction
             say(f"train {fraction:4.0%} {stage}")
 
-    result = train(clips, cfg, out / "train", net_config=net, resume=True, progress=progress)
-    (out / "train" / "checkpoint.pt").unlink(missing_ok=True)  # the resume state: model.pt is the result
+    result = train(clips, cfg, folder, net_config=net, init_weights=init, resume=True, progress=progress)
+    (folder / "checkpoint.pt").unlink(missing_ok=True)  # the resume state: model.pt is the result
     return {"steps": result.steps, "losses": result.metrics}
+
+
+def train_network(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, Any]:
+    from model.nets import NetConfig
+
+    return _train_into(out / "train", out, recipe, say, NetConfig.preset(recipe.net, nms_iou=recipe.nms_iou), True)
 
 
 def train_gnn_without_3d(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, Any]:
@@ -173,27 +180,10 @@ def train_gnn_without_3d(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[s
     ReID are kept (frozen) and only a new association head learns, on appearance alone, so that the
     ablation rows still re-link the same detections."""
     from model.nets import NetConfig, read_checkpoint
-    from model.train import TrainConfig, clip_from_kitti, train
 
-    final = out / "train-no3d" / "model.pt"
-    if final.is_file():
-        payload = read_checkpoint(final)
-        return {"steps": payload["step"], "losses": payload.get("metrics", {})}
     start = out / "train" / "model.pt"
     net = NetConfig.from_dict({**read_checkpoint(start)["net_config"], "with_3d": False})
-    cfg = TrainConfig.from_dict({**TrainConfig().to_dict(), **recipe.train, "net": recipe.net, "stages": ["gnn"]})
-    names, _ = recipe.clip_names()
-    clips = [clip_from_kitti(clip_root(out, n), n, net.classes) for n in names]
-    last = [0.0]
-
-    def progress(fraction: float, stage: str) -> None:
-        if fraction - last[0] >= 0.05 or fraction >= 1.0:
-            last[0] = fraction
-            say(f"train {fraction:4.0%} {stage} (no 3D)")
-
-    result = train(clips, cfg, final.parent, net_config=net, init_weights=start, resume=True, progress=progress)
-    (final.parent / "checkpoint.pt").unlink(missing_ok=True)
-    return {"steps": result.steps, "losses": result.metrics}
+    return _train_into(out / "train-no3d", out, recipe, say, net, False, init=start, stages=["gnn"])
 
 
 def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True) -> dict[str, Any]:
