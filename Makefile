@@ -26,7 +26,7 @@ demo: install
 test: install tools
 	$(BIN)/python -m pytest -q
 
-bench: install checkpoints/kitti-like/train/model.pt
+bench: install checkpoints/kitti-like/train-no3d/model.pt
 	$(BIN)/python bench/run_all.py
 
 # The trained checkpoint of the benchmarks: the `small` network on generated kitti-like clips, with
@@ -37,5 +37,6 @@ CHECKPOINT_DIR := checkpoints/kitti-like$(if $(filter truth,$(LABELS)),-truth,)
 checkpoint: install
 	$(BIN)/python -m model.train.synthetic --out $(CHECKPOINT_DIR) --labels $(LABELS)
 
-checkpoints/kitti-like/train/model.pt:
+# The last file the recipe makes (the "+ GNN" rows' network without 3D): an older run lacking it resumes.
+checkpoints/kitti-like/train-no3d/model.pt:
 	$(MAKE) checkpoint LABELS=sfm
