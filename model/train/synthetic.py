@@ -24,7 +24,10 @@ import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from model.nets import NetConfig
 
 RECIPE_COMMAND = ".venv/bin/python -m model.train.synthetic --out {out} --labels {labels} --train-seed {seed}"
 
@@ -55,8 +58,8 @@ class SyntheticRecipe:
     nms_iou: float = 0.3
     train: dict[str, Any] = field(default_factory=lambda: {
         "batch_size": 4, "input_size": [192, 640], "lr": 1e-3, "reid_lr": 1e-3, "warmup_iters": 100,
-        "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 8, "epochs_3drl": 4, "epochs_assoc": 4, "epochs_gnn": 4,
-        "reid_max_crops_per_track": 8, "max_objects": 24, "checkpoint_every": 100,
+        "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 8, "epochs_3drl": 4, "epochs_assoc": 4,
+        "epochs_gnn": 4, "reid_max_crops_per_track": 8, "max_objects": 24, "checkpoint_every": 100,
     })
 
     def __post_init__(self) -> None:
@@ -142,7 +145,7 @@ def label_file(out: Path, recipe: SyntheticRecipe, name: str) -> Path:
     return path
 
 
-def _train_into(folder: Path, out: Path, recipe: SyntheticRecipe, say: Any, net: Any, with_labels: bool,
+def _train_into(folder: Path, out: Path, recipe: SyntheticRecipe, say: Any, net: NetConfig, with_labels: bool,
                 init: Path | None = None, **options: Any) -> dict[str, Any]:
     """Train (or resume) a network on the recipe's training clips into `folder`, with their 3D labels or
     without; a finished run (model.pt there) is read, not redone. `options`: TrainConfig values."""
@@ -155,8 +158,8 @@ def _train_into(folder: Path, out: Path, recipe: SyntheticRecipe, say: Any, net:
         return {"steps": payload["step"], "losses": payload.get("metrics", {})}
     cfg = TrainConfig.from_dict({**TrainConfig().to_dict(), **recipe.train, "net": recipe.net, **options})
     names, _ = recipe.clip_names()
-    clips = [clip_from_kitti(clip_root(out, n), n, net.classes, label_file(out, recipe, n) if with_labels else None)
-             for n in names]
+    clips = [clip_from_kitti(clip_root(out, n), n, net.classes,
+                             label_file(out, recipe, n) if with_labels else None) for n in names]
     last = [0.0]
 
     def progress(fraction: float, stage: str) -> None:
