@@ -75,6 +75,16 @@ def test_train_job_registers_a_loadable_model(stored_clip: tuple[int, int, int],
     assert model.config.classes == ("Car", "Pedestrian", "Cyclist")
     assert storage.list(train.resume_prefix(job_id)) == []
 
+    # the "+ GNN" ablation's network from it: no 3DRL, the same detector, a GNN trained on appearance alone
+    ablation = _submit(team_id, {"clip_ids": [clip_id], "net": "tiny", "stages": ["gnn"], "with_3d": False,
+                                 "init_model_version_id": mv.id, "overrides": {"max_steps": 2}})
+    assert execute_job(ablation) == "succeeded"
+    with session_scope() as session:
+        no3d_key = session.scalar(select(ModelVersion).where(ModelVersion.job_id == ablation)).checkpoint_key
+    no3d = load_model(storage.download(no3d_key, tmp_path / "no3d.pt"))
+    assert no3d.rep3d is None and no3d.association.gnn is not None
+    assert all(v.equal(no3d.state_dict()[k]) for k, v in model.state_dict().items() if k.startswith("backbone."))
+
 
 def test_retried_train_job_resumes_from_its_checkpoint(stored_clip: tuple[int, int, int], tiny_kitti: tuple[Path, Path],
                                                         tmp_path: Path) -> None:

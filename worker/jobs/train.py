@@ -29,7 +29,9 @@ class Params(BaseModel):
     net: Literal["full", "small", "tiny"] = Field("full", description="network preset (NetConfig.preset)")
     classes: list[str] = Field(["Car", "Pedestrian", "Cyclist"], min_length=1,
                                description="annotation classes the detector learns")
-    stages: list[Literal["reid", "det", "3drl", "assoc"]] = ["reid", "det", "3drl", "assoc"]
+    stages: list[Literal["reid", "det", "3drl", "assoc", "gnn"]] = ["reid", "det", "3drl", "assoc"]
+    with_3d: bool = Field(True, description="False: a network without 3DRL, its GNN on appearance alone; with "
+                          "stages ['gnn'] and init_model_version_id, the '+ GNN' ablation's network made from it")
     overrides: dict[str, Any] = Field(default_factory=dict, description="TrainConfig values, e.g. {'lr': 1e-4}")
     init_model_version_id: int | None = Field(None, description="start from this model's weights")
 
@@ -67,7 +69,7 @@ def run(ctx: JobContext, params: Params) -> dict:
         raise JobFailed(f"bad training options: {exc}") from exc
     if params.pseudolabel_job_ids is not None and len(params.pseudolabel_job_ids) != len(params.clip_ids):
         raise JobFailed("pseudolabel_job_ids must name one job (or null) per clip")
-    net = NetConfig.preset(cfg.net, classes=tuple(params.classes))
+    net = NetConfig.preset(cfg.net, classes=tuple(params.classes), with_3d=params.with_3d)
 
     ctx.progress(0.0, "materialize")
     clips = []
