@@ -29,7 +29,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from model.formats.pseudolabels import read_pseudo_labels
-from model.nets import load_model
+from model.nets import P3DTrackModel, load_model
 from model.track import ABLATIONS, make_config, parse_settings
 from model.track.evaluation import depth_scores, load_eval_clips, score_tracks, track_clips
 from model.train.synthetic import SyntheticRecipe, clip_root, pseudo_dir, pseudolabel, synthesise
@@ -60,14 +60,23 @@ def main() -> None:
     args = parser.parse_args()
     if not args.checkpoint.is_file():
         sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about 40 minutes on 2 CPU cores)")
+    overrides = parse_settings(args.overrides)
+    configs = {row: make_config("kitti-mono", row, **overrides) for row in ["baseline", *args.rows, "+3d"]}
+    gnn_rows = [row for row, config in configs.items() if config.use_gnn and not config.use_3d]
     no3d_path = args.no3d_checkpoint or args.checkpoint.parents[1] / "train-no3d" / "model.pt"
-    if not no3d_path.is_file():
-        sys.exit(f"no network without 3D at {no3d_path}: `make checkpoint` trains it after the main one")
+    if gnn_rows and not no3d_path.is_file():
+        sys.exit(f"no network without 3D at {no3d_path} for the rows {', '.join(gnn_rows)}: `make checkpoint` "
+                 "trains it after the main one")
     import torch
     from tabulate import tabulate
 
     torch.set_num_threads(2)
-    overrides = parse_settings(args.overrides)
+
+    def load(path: Path) -> P3DTrackModel:
+        model = load_model(path)
+        model.association.cap = min(model.association.cap, args.match_cap)
+        return model
+
     recipe = SyntheticRecipe(train_clips=0, heldout_clips=args.clips, frames=args.frames, seed=args.seed)
     paper = dataclasses.replace(recipe, sfm_width=recipe.width, sfm_height=recipe.height, sfm_center="barycentre")
     synthesise(args.work, recipe, print)
@@ -77,18 +86,15 @@ def main() -> None:
     sources = [(clip_root(args.work, n), n, pseudo_dir(args.work, recipe, n) / "labels.txt") for n in names]
     paper_labels = [read_pseudo_labels(pseudo_dir(args.work, paper, n) / "labels.txt", args.frames) for n in names]
     checkpoints = {"P3DTrack": args.checkpoint, **dict(c.split("=", 1) for c in args.compare)}
-    no3d = load_model(no3d_path)
-    no3d.association.cap = min(no3d.association.cap, args.match_cap)
+    no3d = load(no3d_path) if gnn_rows else None
     results: dict[str, dict] = {}
     for label, path in checkpoints.items():
-        model = load_model(path)
-        model.association.cap = min(model.association.cap, args.match_cap)
+        model = load(path)
         clips = load_eval_clips(sources, model)
-        rows = dict.fromkeys(["baseline", *args.rows, "+3d"]) if label == "P3DTrack" else ("+3d",)
+        rows = configs if label == "P3DTrack" else ("+3d",)
         tracking, tracked = {}, {}
         for row in rows:
-            config = make_config("kitti-mono", row, **overrides)
-            tracked[row] = track_clips(clips, no3d if config.use_gnn and not config.use_3d else model, config)
+            tracked[row] = track_clips(clips, no3d if row in gnn_rows else model, configs[row])
             tracking[row] = score_tracks(clips, tracked[row], model)
             print(f"{label} {row}: HOTA {100 * tracking[row]['HOTA']:.2f}", flush=True)
         depth = depth_scores(clips, tracked["+3d"])
