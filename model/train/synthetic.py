@@ -34,9 +34,14 @@ RECIPE_COMMAND = ".venv/bin/python -m model.train.synthetic --out {out} --labels
 
 @dataclass
 class SyntheticRecipe:
-    """Clips and schedule; the defaults train the `small` network in about 40 minutes on 2 CPU cores."""
+    """Clips and schedule; the defaults train the `small` network in about 45 minutes on 2 CPU cores.
 
-    train_clips: int = 8
+    16 training clips at half the epochs of 8 (the same steps) gave the tracker on the validation
+    clips (seeds 700-703, 710-713) HOTA +3.1 (full) and +4.5 (baseline), and the network's 3D AbsRel
+    0.057-0.065 against 0.070-0.077 for the paper's labels of the same objects: held-out clips reward
+    more scenes rather than more passes over a few (docs/model.md)."""
+
+    train_clips: int = 16
     heldout_clips: int = 2
     frames: int = 60
     width: int = 624
@@ -58,8 +63,8 @@ class SyntheticRecipe:
     nms_iou: float = 0.3
     train: dict[str, Any] = field(default_factory=lambda: {
         "batch_size": 4, "input_size": [192, 640], "lr": 1e-3, "reid_lr": 1e-3, "warmup_iters": 100,
-        "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 8, "epochs_3drl": 4, "epochs_assoc": 4,
-        "epochs_gnn": 4, "reid_max_crops_per_track": 8, "max_objects": 24, "checkpoint_every": 100,
+        "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 4, "epochs_3drl": 2, "epochs_assoc": 2,
+        "epochs_gnn": 2, "reid_max_crops_per_track": 8, "max_objects": 24, "checkpoint_every": 100,
     })
 
     def __post_init__(self) -> None:
