@@ -39,7 +39,7 @@ class SyntheticRecipe:
     16 training clips at half the epochs of 8 (the same steps) gave the tracker on the validation
     clips (seeds 700-703, 710-713) HOTA +3.1 (full) and +4.5 (baseline), and the network's 3D AbsRel
     0.057-0.065 against 0.070-0.077 for the paper's labels of the same objects: held-out clips reward
-    more scenes rather than more passes over a few (docs/model.md)."""
+    more scenes rather than more passes over a few (bench/README.md, "The checkpoint now")."""
 
     train_clips: int = 16
     heldout_clips: int = 2
