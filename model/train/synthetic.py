@@ -34,7 +34,7 @@ RECIPE_COMMAND = ".venv/bin/python -m model.train.synthetic --out {out} --labels
 
 @dataclass
 class SyntheticRecipe:
-    """Clips and schedule; the defaults train the `small` network in about 45 minutes on 2 CPU cores.
+    """Clips and schedule; the defaults train the `small` network in about 50 minutes on 2 CPU cores.
 
     16 training clips at half the epochs of 8 (the same steps) gave the tracker on the validation
     clips (seeds 700-703, 710-713) HOTA +3.1 (full) and +4.5 (baseline), and the network's 3D AbsRel
