@@ -13,6 +13,9 @@ The rows with the GNN but no 3D ("+gnn", "2d_feature_*") take their association 
 the recipe trains without 3D on the same frozen detector and ReID (`train-no3d/model.pt` beside the
 checkpoint, `--no3d-checkpoint`), as the paper trains a network without 3D for them.
 
+Under the targets it prints how many true boxes no detection covers at IoU 0.5 (no association can
+report them, so they bound every row's MOTA) and, per row, the errors left to association.
+
 `--compare` adds the "+3d" row and the depth of other checkpoints on the same clips (Table 4: the
 3D representation learned from other 3D supervision, e.g. `make checkpoint LABELS=truth`). The depth
 table also scores the centres the full tracker's tracks carry (the network's, Kalman-filtered).
@@ -135,6 +138,11 @@ def main() -> None:
         print(f"  {key}: {100 * full[key]:.2f} vs {100 * base[key]:.2f}, gain {100 * gain:+.2f} "
               f"(target >= +{100 * margin:.1f}: {'ok' if gain >= margin else 'MISS'})")
     print(f"  IDSW: {full['IDSW']:.0f} vs {base['IDSW']:.0f} ({'ok' if full['IDSW'] < base['IDSW'] else 'MISS'})")
+    gt, undetected = full["GT"], full["FN_undetected"]
+    rest = {name: f"{m['FN'] - undetected:.0f} / {m['FP']:.0f} / {m['IDSW']:.0f}" for name, m in t.items()}
+    print(f"  MOTA's errors: {undetected:.0f} of the {gt:.0f} true boxes have no detection at IoU 0.5, so no row "
+          f"passes MOTA {100 * (1 - undetected / gt):.2f}; the rest (FN / FP / IDSW): baseline {rest['baseline']}, "
+          f"full {rest['+3d']}")
     d = results["P3DTrack"]["depth"]
     print(f"  3D AbsRel: network {d['network']['all']['abs_rel']:.3f} on every matched object "
           f"(paper {PAPER_DEPTH['network']} vs SfM {PAPER_DEPTH['sfm_labels']})")

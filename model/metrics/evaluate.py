@@ -12,10 +12,14 @@ TABLE_COLUMNS = ("HOTA", "DetA", "AssA", "LocA", "MOTA", "MOTP", "IDF1", "IDSW",
 
 def evaluate(sequences: list[SequenceFiles], protocol: Protocol, cls: str | None = None) -> dict[str, dict[str, float]]:
     """Metrics per sequence name and for "COMBINED"; ratios in 0..1, counts as numbers."""
+    return evaluate_data(preprocess(sequences, protocol, cls))
+
+
+def evaluate_data(data: dict[str, dict]) -> dict[str, dict[str, float]]:
+    """`evaluate` on sequences already preprocessed (`preprocess`), for callers that also read the data."""
     from model.metrics.hota import hota
     from model.metrics.mot import clear_mot
 
-    data = preprocess(sequences, protocol, cls)
     scores = hota(data)
     for name, values in clear_mot(data).items():
         scores[name].update(values)

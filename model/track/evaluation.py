@@ -68,9 +68,11 @@ def tracking_scores(clips: list[EvalClip], model: P3DTrackModel | None, config: 
 
 def score_tracks(clips: list[EvalClip], tracked: list[list[TrackState]], model: P3DTrackModel | None = None
                  ) -> dict[str, float]:
-    """KITTI-protocol (class car) metrics of the tracker's output on the clips (class names from `model`)."""
-    from model.metrics.evaluate import evaluate
-    from model.metrics.protocols import SequenceFiles
+    """KITTI-protocol (class car) metrics of the tracker's output on the clips (class names from `model`), with
+    GT, the true boxes scored, and FN_undetected, those of them no detection overlaps at IoU 0.5: no
+    association can report them, so 1 - FN_undetected / GT bounds the MOTA of every row on these detections."""
+    from model.metrics.evaluate import evaluate_data
+    from model.metrics.protocols import SequenceFiles, preprocess
     from model.track.io import format_tracks
 
     names = dict(enumerate(model.config.classes)) if model is not None else None
@@ -81,8 +83,26 @@ def score_tracks(clips: list[EvalClip], tracked: list[list[TrackState]], model: 
             result = Path(tmp) / f"{seq.name}.txt"
             result.write_text(format_tracks(states, "kitti", names))
             files.append(SequenceFiles(seq.name, seq.root / "label_02" / f"{seq.name}.txt", result, seq.num_frames))
-        combined = evaluate(files, "kitti")["COMBINED"]
-    return {k: float(combined[k]) for k in TRACKING_KEYS}
+        data = preprocess(files, "kitti")
+    combined = evaluate_data(data)["COMBINED"]
+    truth = {clip.seq.name: data[clip.seq.name]["gt_dets"] for clip in clips}
+    gt = sum(len(boxes) for frames in truth.values() for boxes in frames)
+    undetected = sum(_undetected(clip.dets, truth[clip.seq.name]) for clip in clips)
+    return {**{k: float(combined[k]) for k in TRACKING_KEYS}, "GT": float(gt), "FN_undetected": float(undetected)}
+
+
+def _undetected(dets: dict[int, Detections], truth: list[np.ndarray]) -> int:
+    """True boxes (per frame, x1 y1 x2 y2) that no detection of their frame overlaps at IoU 0.5 or more."""
+    from model.track.tracker import box_iou
+
+    missed = 0
+    for frame, boxes in enumerate(truth):
+        found = dets.get(frame)
+        if found is None or not len(found):
+            missed += len(boxes)
+        elif len(boxes):
+            missed += int((box_iou(boxes.astype(np.float64), found.boxes.astype(np.float64)).max(axis=1) < 0.5).sum())
+    return missed
 
 
 def _centre_depths(clip: EvalClip, moving: set[int], boxes: dict[int, np.ndarray], centers: dict[int, np.ndarray]

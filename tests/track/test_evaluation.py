@@ -57,6 +57,25 @@ def test_tracking_true_boxes_scores_near_perfect_and_rows_differ_only_in_associa
     assert shuffled["MOTA"] == pytest.approx(full["MOTA"])
 
 
+def test_undetected_true_boxes_bound_what_any_association_can_report(clip_root: Path) -> None:
+    """FN_undetected counts the scored true boxes no detection covers: none with the true boxes, all
+    without detections, and frame by frame in between (the frames split it exactly)."""
+    clip = truth_clip(clip_root, 1.0, 1.0)
+    config = make_config("kitti")
+    full = tracking_scores([clip], None, config)
+    assert full["GT"] > 0 and full["FN_undetected"] == 0
+
+    def dropping(frames: set[int]) -> dict[str, float]:
+        dets = {f: d.subset(np.zeros(len(d), bool)) if f in frames else d for f, d in clip.dets.items()}
+        return tracking_scores([EvalClip(clip.seq, dets)], None, config)
+
+    nothing = dropping(set(clip.dets))
+    assert nothing["FN_undetected"] == nothing["GT"] == nothing["FN"] == full["GT"]
+    some, rest = dropping({4, 5}), dropping(set(clip.dets) - {4, 5})
+    assert 0 < some["FN_undetected"] <= some["FN"]
+    assert some["FN_undetected"] + rest["FN_undetected"] == full["GT"]
+
+
 def test_depth_scores_of_the_tracks_centres(clip_root: Path) -> None:
     """The tracker's filtered centres are scored like the network's: on the same truth, with the SfM-labelled pairs."""
     clip = truth_clip(clip_root, depth_scale=1.0, pseudo_scale=1.0)
