@@ -139,10 +139,12 @@ def main() -> None:
               f"(target >= +{100 * margin:.1f}: {'ok' if gain >= margin else 'MISS'})")
     print(f"  IDSW: {full['IDSW']:.0f} vs {base['IDSW']:.0f} ({'ok' if full['IDSW'] < base['IDSW'] else 'MISS'})")
     gt, undetected = full["GT"], full["FN_undetected"]
-    rest = {name: f"{m['FN'] - undetected:.0f} / {m['FP']:.0f} / {m['IDSW']:.0f}" for name, m in t.items()}
+    def rest(m: dict) -> str:
+        return f"{m['FN'] - undetected:.0f} / {m['FP']:.0f} / {m['IDSW']:.0f}"
+
     print(f"  MOTA's errors: {undetected:.0f} of the {gt:.0f} true boxes have no detection at IoU 0.5, so no row "
-          f"passes MOTA {100 * (1 - undetected / gt):.2f}; the rest (FN / FP / IDSW): baseline {rest['baseline']}, "
-          f"full {rest['+3d']}")
+          f"passes MOTA {100 * (1 - undetected / gt):.2f}; the rest (FN / FP / IDSW): baseline {rest(base)}, "
+          f"full {rest(full)}")
     d = results["P3DTrack"]["depth"]
     print(f"  3D AbsRel: network {d['network']['all']['abs_rel']:.3f} on every matched object "
           f"(paper {PAPER_DEPTH['network']} vs SfM {PAPER_DEPTH['sfm_labels']})")
