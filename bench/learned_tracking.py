@@ -139,6 +139,7 @@ def main() -> None:
               f"(target >= +{100 * margin:.1f}: {'ok' if gain >= margin else 'MISS'})")
     print(f"  IDSW: {full['IDSW']:.0f} vs {base['IDSW']:.0f} ({'ok' if full['IDSW'] < base['IDSW'] else 'MISS'})")
     gt, undetected = full["GT"], full["FN_undetected"]
+
     def rest(m: dict) -> str:
         return f"{m['FN'] - undetected:.0f} / {m['FP']:.0f} / {m['IDSW']:.0f}"
 

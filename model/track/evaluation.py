@@ -85,9 +85,9 @@ def score_tracks(clips: list[EvalClip], tracked: list[list[TrackState]], model: 
             files.append(SequenceFiles(seq.name, seq.root / "label_02" / f"{seq.name}.txt", result, seq.num_frames))
         data = preprocess(files, "kitti")
     combined = evaluate_data(data)["COMBINED"]
-    truth = {clip.seq.name: data[clip.seq.name]["gt_dets"] for clip in clips}
-    gt = sum(len(boxes) for frames in truth.values() for boxes in frames)
-    undetected = sum(_undetected(clip.dets, truth[clip.seq.name]) for clip in clips)
+    truth = [data[clip.seq.name]["gt_dets"] for clip in clips]
+    gt = sum(len(boxes) for frames in truth for boxes in frames)
+    undetected = sum(_undetected(clip.dets, frames) for clip, frames in zip(clips, truth))
     return {**{k: float(combined[k]) for k in TRACKING_KEYS}, "GT": float(gt), "FN_undetected": float(undetected)}
 
 
