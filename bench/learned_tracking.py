@@ -7,7 +7,7 @@ network detects every frame once and every row re-links the same detections (the
 association only; tracker preset `kitti-mono`). Scored with TrackEval's Kitti2DBox (class car) and py-motmetrics.
 
     .venv/bin/python bench/learned_tracking.py [--checkpoint checkpoints/kitti-like/train/model.pt]
-        [--compare NAME=CKPT ...] [--rows baseline +3d ...] [--clips 4] [--frames 100]
+        [--compare NAME=CKPT ...] [--rows baseline +3d ...] [--clips 4] [--frames 100] [--backfill] [--fill-gaps N]
 
 The rows with the GNN but no 3D ("+gnn", "2d_feature_*") take their association from the network
 the recipe trains without 3D on the same frozen detector and ReID (`train-no3d/model.pt` beside the
@@ -15,6 +15,9 @@ checkpoint, `--no3d-checkpoint`), as the paper trains a network without 3D for t
 
 Under the targets it prints how many true boxes no detection covers at IoU 0.5 (no association can
 report them, so they bound every row's MOTA) and, per row, the errors left to association.
+`--backfill` and `--fill-gaps N` score every row as the `track` job does with `backfill` (each track's
+detections from before it was confirmed reported too) and `fill_gaps` N (holes of up to N frames
+inside a track interpolated), offline; without them the rows score the online tracker's output.
 
 `--compare` adds the "+3d" row and the depth of other checkpoints on the same clips (Table 4: the
 3D representation learned from other 3D supervision, e.g. `make checkpoint LABELS=truth`). The depth
@@ -35,6 +38,7 @@ from model.formats.pseudolabels import read_pseudo_labels
 from model.nets import P3DTrackModel, load_model
 from model.track import ABLATIONS, make_config, parse_settings
 from model.track.evaluation import depth_scores, load_eval_clips, score_tracks, track_clips
+from model.track.gaps import fill_gaps
 from model.train.synthetic import SyntheticRecipe, clip_root, pseudo_dir, pseudolabel, synthesise
 
 TARGETS = {"IDF1": 0.016, "MOTA": 0.011}  # the paper's margins of P3DTrack over its baseline (KITTI)
@@ -56,6 +60,10 @@ def main() -> None:
                              "1000+ variables costs about a second a frame")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="overrides",
                         help="tracker settings over the kitti-mono preset, e.g. low_score=0.15 (every row)")
+    parser.add_argument("--backfill", action="store_true",
+                        help="report each track's detections from before it was confirmed, as the track job can")
+    parser.add_argument("--fill-gaps", type=int, default=0, metavar="N",
+                        help="interpolate holes of up to N frames inside each track, as the track job can")
     parser.add_argument("--clips", type=int, default=4)
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--seed", type=int, default=500)
@@ -97,7 +105,8 @@ def main() -> None:
         rows = configs if label == "P3DTrack" else ("+3d",)
         tracking, tracked = {}, {}
         for row in rows:
-            tracked[row] = track_clips(clips, no3d if row in gnn_rows else model, configs[row])
+            online = track_clips(clips, no3d if row in gnn_rows else model, configs[row], args.backfill)
+            tracked[row] = [fill_gaps(states, args.fill_gaps) for states in online]
             tracking[row] = score_tracks(clips, tracked[row], model)
             print(f"{label} {row}: HOTA {100 * tracking[row]['HOTA']:.2f}", flush=True)
         depth = depth_scores(clips, tracked["+3d"])
@@ -109,7 +118,9 @@ def main() -> None:
     frames = args.clips * args.frames
     print(f"\n{args.clips} held-out kitti-like clips x {args.frames} frames ({frames} frames, "
           f"{recipe.width}x{recipe.height}), class car, checkpoint {args.checkpoint} (GNN rows without 3D: "
-          f"{no3d_path}), QP cap {args.match_cap}, kitti-mono {overrides or ''}")
+          f"{no3d_path}), QP cap {args.match_cap}, kitti-mono {overrides or ''}"
+          f"{', backfilled' if args.backfill else ''}"
+          f"{f', gaps of up to {args.fill_gaps} frames filled' if args.fill_gaps else ''}")
     table = [[f"{label} {row}", *(100 * m[k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")), int(m["IDSW"])]
              for label, r in results.items() for row, m in r["tracking"].items()]
     print(tabulate(table, headers=["row", "HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW"], floatfmt=".2f"))

@@ -45,3 +45,4 @@ class TrackState:
     cls: int = 0
     center_cam: tuple[float, float, float] | None = None
     center_world: tuple[float, float, float] | None = None
+    interpolated: bool = False  # filled offline between two of the track's frames (`model.track.gaps`)

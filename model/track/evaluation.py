@@ -52,13 +52,14 @@ def load_eval_clips(sources: list[tuple[Path, str, Path | None]], model: P3DTrac
     return clips
 
 
-def track_clips(clips: list[EvalClip], model: P3DTrackModel | None, config: TrackerConfig) -> list[list[TrackState]]:
-    """The tracker's output on every clip; `model` None: the geometric scorer."""
+def track_clips(clips: list[EvalClip], model: P3DTrackModel | None, config: TrackerConfig,
+                backfill: bool = False) -> list[list[TrackState]]:
+    """The tracker's output on every clip; `model` None: the geometric scorer; `backfill`: as `track_sequence`."""
     from model.track.learned import LearnedScorer
     from model.track.tracker import Tracker, track_sequence
 
     tracker = Tracker(config, LearnedScorer(model) if model is not None else None)
-    return [track_sequence(tracker, clip.dets, clip.seq.num_frames, clip.seq.poses)[0] for clip in clips]
+    return [track_sequence(tracker, clip.dets, clip.seq.num_frames, clip.seq.poses, backfill)[0] for clip in clips]
 
 
 def tracking_scores(clips: list[EvalClip], model: P3DTrackModel | None, config: TrackerConfig) -> dict[str, float]:

@@ -97,7 +97,7 @@ def format_tracks(states: Iterable[TrackState], fmt: str, class_names: dict[int,
     if fmt == "json":
         return json.dumps([{"frame": s.frame, "track_id": s.track_id, "cls": names.get(s.cls, "Car"),
                             "box": list(s.box), "score": s.score, "center_cam": s.center_cam,
-                            "center_world": s.center_world} for s in states])
+                            "center_world": s.center_world, "interpolated": s.interpolated} for s in states])
     raise ValueError(f"unknown result format {fmt!r} (known: kitti, mot, json)")
 
 
@@ -119,7 +119,8 @@ def read_tracks_json(path: str | Path) -> tuple[list[TrackState], dict[int, str]
             states.append(TrackState(int(row["frame"]), int(row["track_id"]), tuple(float(v) for v in row["box"]),
                                      float(row["score"]), classes.setdefault(str(row.get("cls", "Car")), len(classes)),
                                      None if cam is None else tuple(float(v) for v in cam),
-                                     None if world is None else tuple(float(v) for v in world)))
+                                     None if world is None else tuple(float(v) for v in world),
+                                     bool(row.get("interpolated", False))))
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise FormatError(path, f"box #{n + 1} is malformed ({type(exc).__name__}: {exc})", None,
                               exc.args[0] if isinstance(exc, KeyError) else None) from None

@@ -316,10 +316,15 @@ class Tracker:
             P = self._prior(dets, new, pose)
             self.kf3d.add(centers[new], P[:, :3, :3], P[:, 3:, 3:])
 
-    def _states(self, pose: np.ndarray | None) -> list[TrackState]:
-        """The confirmed tracklets matched or started in this frame, by id (rows are in id order: tracklets
-        are appended as they start and removed in place); 3D centres from their filters."""
-        out = np.flatnonzero((self.since == 0) & self.confirmed)
+    def tentative_states(self, world_from_camera: np.ndarray | None = None) -> list[TrackState]:
+        """The tentative tracklets matched or started in the frame `update` just took, which it does not
+        report; an offline run keeps those of the tracklets confirmed later (`model.track.gaps.backfill_tentative`)."""
+        return self._states(world_from_camera, confirmed=False)
+
+    def _states(self, pose: np.ndarray | None, confirmed: bool = True) -> list[TrackState]:
+        """The confirmed (or tentative) tracklets matched or started in this frame, by id (rows are in id
+        order: tracklets are appended as they start and removed in place); 3D centres from their filters."""
+        out = np.flatnonzero((self.since == 0) & (self.confirmed == confirmed))
         if not len(out):
             return []
         world = self.kf3d.mean[out]
@@ -333,21 +338,27 @@ class Tracker:
 
 
 def track_sequence(tracker: Tracker, dets_by_frame: dict[int, Detections], num_frames: int,
-                   poses: np.ndarray | None = None) -> tuple[list[TrackState], float]:
-    """Run a fresh tracker over frames 0..num_frames-1; returns all states and the CPU seconds spent in
-    `update` alone (the association speed the benchmarks report; CPU time, since on a shared machine
-    wall time mostly measures the other processes)."""
+                   poses: np.ndarray | None = None, backfill: bool = False) -> tuple[list[TrackState], float]:
+    """Run a fresh tracker over frames 0..num_frames-1; returns all states (with `backfill`, also each
+    confirmed track's frames before it was confirmed) and the CPU seconds spent in `update` alone (the
+    association speed the benchmarks report; CPU time, since on a shared machine wall time mostly
+    measures the other processes)."""
     from time import thread_time
 
+    from model.track.gaps import backfill_tentative
     from model.track.io import empty_detections
 
     tracker.reset()
     like = next(iter(dets_by_frame.values()), None)
     states: list[TrackState] = []
+    tentative: list[TrackState] = []
     seconds = 0.0
     for frame in range(num_frames):
         dets = dets_by_frame.get(frame) or empty_detections(like)
+        pose = None if poses is None else poses[frame]
         start = thread_time()
-        states += tracker.update(dets, None if poses is None else poses[frame])
+        states += tracker.update(dets, pose)
         seconds += thread_time() - start
-    return states, seconds
+        if backfill:
+            tentative += tracker.tentative_states(pose)
+    return backfill_tentative(states, tentative), seconds

@@ -34,3 +34,4 @@ class TrackBoxOut(Out):
     wx: float | None
     wy: float | None
     wz: float | None
+    interpolated: bool

@@ -9,6 +9,10 @@ from pathlib import Path
 
 import typer
 
+FILL_GAPS = typer.Option(0, "--fill-gaps", min=0, help="fill holes of up to N frames inside a track by "
+                         "interpolation (0: off; the JSON format marks filled boxes)")
+BACKFILL = typer.Option(False, "--backfill", help="also report each track's detections from before it was confirmed")
+
 
 class OutFormat(str, Enum):
     kitti = "kitti"
@@ -39,11 +43,14 @@ def register(app: typer.Typer) -> None:
         config: str = typer.Option("default", "--config", help="preset (default, kitti) or a JSON file of settings"),
         ablation: str = typer.Option(None, "--ablation", help="one of the paper's ablation rows"),
         settings: list[str] = typer.Option([], "--set", help="override one setting, e.g. --set alpha=0.3"),
+        gaps: int = FILL_GAPS,
+        backfill: bool = BACKFILL,
     ) -> None:
         """Track bring-your-own detections with the geometric scorer (3D Kalman term + embeddings)."""
         from model.formats.errors import FormatError
         from model.formats.kitti import oxts_to_poses, read_calib, read_oxts, read_poses
         from model.track import Tracker, track_sequence
+        from model.track.gaps import fill_gaps
         from model.track.io import format_tracks, read_dets_csv
 
         if (calib is None) != (oxts is None):
@@ -61,14 +68,16 @@ def register(app: typer.Typer) -> None:
             if pose_array is not None and len(pose_array) < num_frames:
                 raise FormatError(dets, f"frame {num_frames - 1} has no pose ({len(pose_array)} poses given)",
                                   None, "frame")
-            states, seconds = track_sequence(Tracker(cfg), by_frame, num_frames, pose_array)
+            states, seconds = track_sequence(Tracker(cfg), by_frame, num_frames, pose_array, backfill)
+            states = fill_gaps(states, gaps)
         except (FormatError, ValueError, OSError) as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(format_tracks(states, fmt.value))
         tracks = len({s.track_id for s in states})
-        typer.echo(f"{tracks} tracks, {len(states)} boxes over {num_frames} frames "
+        filled = sum(s.interpolated for s in states)
+        typer.echo(f"{tracks} tracks, {len(states)} boxes ({filled} filled in gaps) over {num_frames} frames "
                    f"({num_frames / max(seconds, 1e-9):.0f} frames/s association) -> {out}")
 
     @app.command("track")
@@ -79,6 +88,8 @@ def register(app: typer.Typer) -> None:
         config: str = typer.Option("default", "--config", help="preset (default, kitti) or a JSON file of settings"),
         ablation: str = typer.Option(None, "--ablation", help="one of the paper's ablation rows"),
         settings: list[str] = typer.Option([], "--set", help="override one setting, e.g. --set alpha=0.3"),
+        gaps: int = FILL_GAPS,
+        backfill: bool = BACKFILL,
     ) -> None:
         """Run the `track` job on a stored clip now, in this process; results go to a new TrackRun."""
         from server.db.models import Job
@@ -91,7 +102,8 @@ def register(app: typer.Typer) -> None:
         except (ValueError, OSError) as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
-        params = Params(clip_id=clip, model_version_id=model, settings=dataclasses.asdict(cfg))
+        params = Params(clip_id=clip, model_version_id=model, settings=dataclasses.asdict(cfg), fill_gaps=gaps,
+                        backfill=backfill)
         with session_scope() as session:
             job = Job(team_id=team, kind="track", params=params.model_dump(), clip_id=clip)
             session.add(job)

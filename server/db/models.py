@@ -22,6 +22,7 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    false,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
@@ -229,3 +230,4 @@ class TrackBox(Base):
     wx: Mapped[float | None] = mapped_column(Float)
     wy: Mapped[float | None] = mapped_column(Float)
     wz: Mapped[float | None] = mapped_column(Float)
+    interpolated: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())

@@ -34,7 +34,8 @@ def _team_id(client: TestClient, headers: dict) -> int:
 
 
 def _perfect_run(team_id: int, clip_id: int, labels) -> int:
-    """A TrackRun whose boxes are the ground truth itself, with 3D centres 1% too far."""
+    """A TrackRun whose boxes are the ground truth itself, with 3D centres 1% too far; frame 3's boxes are
+    marked as filled in a gap."""
     from server.db.models import TrackBox, TrackRun
     from server.db.session import session_scope
 
@@ -45,7 +46,8 @@ def _perfect_run(team_id: int, clip_id: int, labels) -> int:
         for o in labels:
             x, y, z = o.center_3d
             session.add(TrackBox(run_id=run.id, frame=o.frame, track_id=o.track_id + 7, cls="Car", score=0.9,
-                                 x1=o.bbox[0], y1=o.bbox[1], x2=o.bbox[2], y2=o.bbox[3], cx=x, cy=y, cz=1.01 * z))
+                                 x1=o.bbox[0], y1=o.bbox[1], x2=o.bbox[2], y2=o.bbox[3], cx=x, cy=y, cz=1.01 * z,
+                                 interpolated=o.frame == 3))
         return run.id
 
 
@@ -64,6 +66,7 @@ def test_runs_api_exports_and_evaluate_job(client: TestClient, make_team, run_jo
     assert [r["id"] for r in runs] == [run_id]
     boxes = api_client.get(f"/v1/runs/{run_id}/tracks?frame_from=2&frame_to=3", headers=auth_headers).json()
     assert [b["frame"] for b in boxes] == [2, 3] and boxes[0]["track_id"] == 8
+    assert [b["interpolated"] for b in boxes] == [False, True]
     assert api_client.get(f"/v1/runs/{run_id}/tracks?frame_from=3&frame_to=2", headers=auth_headers).status_code == 422
 
     mot = api_client.get(f"/v1/runs/{run_id}/export?format=mot", headers=auth_headers).text.splitlines()
@@ -72,6 +75,7 @@ def test_runs_api_exports_and_evaluate_job(client: TestClient, make_team, run_jo
     assert kitti_lines[0].split()[:3] == ["0", "8", "Car"] and len(kitti_lines[0].split()) == 18
     exported = json.loads(api_client.get(f"/v1/runs/{run_id}/export?format=json", headers=auth_headers).text)
     assert exported[0]["center_cam"][2] == labels[0].center_3d[2] * 1.01
+    assert [b["frame"] for b in exported if b["interpolated"]] == [3]
 
     other = {"Authorization": f"Bearer {make_team('other')}"}
     for path in (f"/v1/runs/{run_id}", f"/v1/runs/{run_id}/tracks", f"/v1/runs/{run_id}/export?format=mot"):
@@ -111,13 +115,15 @@ def test_track_job_with_a_model_version(api_client: TestClient, auth_headers: di
         session.add(version)
         session.flush()
         version_id = version.id
-    params = {"clip_id": clip["id"], "model_version_id": version_id, "preset": "kitti", "settings": {"high_score": 0.0, "low_score": 0.0}}
+    params = {"clip_id": clip["id"], "model_version_id": version_id, "preset": "kitti", "fill_gaps": 2, "backfill": True,
+              "settings": {"high_score": 0.0, "low_score": 0.0}}
     job = run_job(api_client, auth_headers, "track", params, timeout=120)
     assert job["state"] == "succeeded", job.get("error")
     run = api_client.get(f"/v1/runs/{job['result']['run_id']}", headers=auth_headers).json()
     assert run["clip_id"] == clip["id"] and run["model_version_id"] == version_id and run["config"]["alpha"] == 0.3
     boxes = api_client.get(f"/v1/runs/{run['id']}/tracks", headers=auth_headers).json()
     assert len(boxes) == job["result"]["boxes"]
+    assert sum(b["interpolated"] for b in boxes) == job["result"]["interpolated"]
 
     from typer.testing import CliRunner
 
@@ -130,7 +136,7 @@ def test_track_job_with_a_model_version(api_client: TestClient, auth_headers: di
     cli_run = json.loads(out.output)["run_id"]
     assert cli_run != run["id"] and api_client.get(f"/v1/runs/{cli_run}", headers=auth_headers).status_code == 200
 
-    for settings, word in (({"alhpa": 1}, "alhpa"), ({"alpha": 2.0}, "alpha"), ({"motion": "kf4d"}, "motion")):
-        bad = api_client.post("/v1/jobs", headers=auth_headers,
-                              json={"kind": "track", "params": {**params, "settings": settings}})
+    for change, word in (({"settings": {"alhpa": 1}}, "alhpa"), ({"settings": {"alpha": 2.0}}, "alpha"),
+                         ({"settings": {"motion": "kf4d"}}, "motion"), ({"fill_gaps": -1}, "fill_gaps")):
+        bad = api_client.post("/v1/jobs", headers=auth_headers, json={"kind": "track", "params": {**params, **change}})
         assert bad.status_code == 422 and word in bad.text, bad.text

@@ -102,3 +102,36 @@ def test_track_dets_reports_bad_input_and_exits_2(tmp_path: Path):
     out = CliRunner().invoke(app, ["track-dets", "--dets", str(dets), "--out", str(tmp_path / "o.txt"),
                                    "--set", "alhpa=0.2"])
     assert out.exit_code == 2 and "alhpa" in out.output
+
+
+def test_track_dets_fills_gaps_and_marks_them(tmp_path: Path):
+    dets = write_dets(tmp_path / "dets.csv", frames=10)
+    lines = dets.read_text().splitlines(keepends=True)
+    dets.write_text("".join(line for line in lines if not line.startswith(("5,", "6,"))))  # missed in frames 5-6
+    runner = CliRunner()
+    for gaps, frames in ((0, [0, 1, 2, 3, 4, 7, 8, 9]), (2, list(range(10)))):
+        out = runner.invoke(app, ["track-dets", "--dets", str(dets), "--out", str(tmp_path / "res.json"),
+                                  "--format", "json", "--config", "kitti", "--fill-gaps", str(gaps)])
+        assert out.exit_code == 0, out.output
+        rows = json.loads((tmp_path / "res.json").read_text())
+        assert [r["frame"] for r in rows] == frames and {r["track_id"] for r in rows} == {1}
+        assert [r["frame"] for r in rows if r["interpolated"]] == ([5, 6] if gaps else [])
+    assert "(2 filled in gaps)" in out.output
+    assert rows[5]["box"] == pytest.approx([125.0, 100.0, 185.0, 160.0])
+    assert rows[5]["center_cam"] == pytest.approx([-1.5, 0.5, 15.0], abs=0.05)
+    out = runner.invoke(app, ["track-dets", "--dets", str(dets), "--out", str(tmp_path / "o.json"), "--fill-gaps", "-1"])
+    assert out.exit_code == 2 and "--fill-gaps" in out.output
+
+
+def test_track_dets_backfills_a_tracks_first_frames(tmp_path: Path):
+    dets = write_dets(tmp_path / "dets.csv", frames=10)
+    lines = dets.read_text().splitlines(keepends=True)
+    dets.write_text("".join(line for line in lines if not line.startswith(("0,", "1,"))))  # the car comes in frame 2
+    runner = CliRunner()
+    for flag, first in (([], 4), (["--backfill"], 2)):  # min_hits 3: confirmed at its third match, frame 4
+        out = runner.invoke(app, ["track-dets", "--dets", str(dets), "--out", str(tmp_path / "res.json"),
+                                  "--format", "json", "--config", "kitti", *flag])
+        assert out.exit_code == 0, out.output
+        rows = json.loads((tmp_path / "res.json").read_text())
+        assert [r["frame"] for r in rows] == list(range(first, 10)) and not any(r["interpolated"] for r in rows)
+    assert rows[0]["box"] == [110.0, 100.0, 170.0, 160.0]

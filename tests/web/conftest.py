@@ -73,7 +73,7 @@ def clip(service: Service) -> dict:
 def run(service: Service, clip: dict) -> dict:
     """Rows the tracker and pseudo-labelling jobs would write for `clip`: a finished pseudolabel job
     (labels of the parked pedestrian plus its SfM points) and a run whose boxes follow the car with
-    camera-frame centres only, and metrics per sequence."""
+    camera-frame centres only (the last frame's box marked as filled in a gap), and metrics per sequence."""
     from io import BytesIO
 
     from plyfile import PlyData, PlyElement
@@ -116,6 +116,7 @@ def run(service: Service, clip: dict) -> dict:
         x1, y1, x2, y2 = car_box
         session.add_all(TrackBox(run_id=track_run.id, frame=f, track_id=5, cls=car_cls, score=0.9 - 0.01 * f,
                                  x1=x1 + round(step * 10 * f), y1=y1, x2=x2 + round(step * 10 * f), y2=y2,
-                                 cx=cx + step * f, cy=cy - 0.75, cz=cz - CAMERA_STEP * f)
+                                 cx=cx + step * f, cy=cy - 0.75, cz=cz - CAMERA_STEP * f,
+                                 interpolated=f == clip["num_frames"] - 1)
                         for f in range(clip["num_frames"]))
         return {"id": track_run.id, "pseudo_job": job.id, "track_id": 5, "gt_track_id": car_id}

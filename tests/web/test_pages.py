@@ -85,6 +85,12 @@ def canvas_pixel(page: object, test_id: str, x: int, y: int) -> list[int]:
         ".getImageData(x, y, 1, 1).data.slice(0, 3))", [test_id, x, y])
 
 
+# The share of the frame canvas's pixels at column x, rows y1..y2, that are exactly the colour c.
+EDGE_SHARE = ("([x, y1, y2, c]) => { const d = document.querySelector('[data-testid=frame-canvas]').getContext('2d')"
+              ".getImageData(x, y1, 1, y2 - y1).data; let n = 0; for (let i = 0; i < d.length; i += 4) "
+              "n += d[i] === c[0] && d[i + 1] === c[1] && d[i + 2] === c[2]; return n / (d.length / 4); }")
+
+
 def wait_for_pixel(page: object, x: int, y: int, color: list[int]) -> None:
     """Until the frame canvas shows `color` at (x, y): frames and boxes are drawn asynchronously."""
     page.wait_for_function(
@@ -206,6 +212,12 @@ def test_clip_page_draws_a_runs_boxes(browser: object, service: Service, clip: d
     color = track_colors(np.array([run["track_id"]]))[0].tolist()
     wait_for_pixel(page, x1, (y1 + y2) // 2, color)
     page.get_by_test_id("track-detail").filter(has_text="1 track —").wait_for()
+    assert page.evaluate(EDGE_SHARE, [x1, y1 + 2, y2 - 2, color]) == 1.0  # a detection: a solid box
+    page.locator("input[aria-label=Frame]").fill(str(FRAMES - 1))
+    page.get_by_test_id("frame-counter").filter(has_text=f"{FRAMES} / {FRAMES}").wait_for()
+    moved = x1 + round(OBJECTS[0][4] * 10 * (FRAMES - 1))
+    page.wait_for_function(f"(a) => {{ const s = ({EDGE_SHARE})(a); return s > 0.3 && s < 0.8; }}",
+                           arg=[moved, y1 + 2, y2 - 2, color])  # filled in a gap: a dashed box
     keep(page, "clip-run")
 
 

@@ -7,7 +7,7 @@ const PREFETCH = 6;
 
 // Boxes come as annotation rows (x1..y2) or track rows; both become {frame, track_id, cls, score, box}.
 const normalise = (r) => ({ frame: r.frame, track_id: r.track_id, cls: r.cls ?? "", score: r.score ?? null,
-  box: r.box ?? [r.x1, r.y1, r.x2, r.y2] });
+  box: r.box ?? [r.x1, r.y1, r.x2, r.y2], interpolated: r.interpolated ?? false });
 
 function groupByFrame(boxes) {
   const byFrame = new Map();
@@ -68,8 +68,10 @@ class Player {
       const color = trackColor(b.track_id);
       ctx.lineWidth = line;
       ctx.strokeStyle = css(color);
+      ctx.setLineDash(b.interpolated ? [3 * line, 2 * line] : []);  // filled between detections, offline
       ctx.strokeRect(x1, y1, x2 - x1, y2 - y1);
-      const label = `${b.track_id} ${b.cls}${b.score != null ? ` ${b.score.toFixed(2)}` : ""}`;
+      ctx.setLineDash([]);
+      const label = `${b.track_id} ${b.cls}${b.score != null ? ` ${b.score.toFixed(2)}` : ""}${b.interpolated ? " (filled)" : ""}`;
       const w = ctx.measureText(label).width + 8;
       const h = parseInt(ctx.font, 10) + 4;
       ctx.fillStyle = css(color, 0.85);

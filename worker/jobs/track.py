@@ -1,6 +1,7 @@
 """The `track` job: the trained P3DTrack network detects every frame of a stored clip and the online
-tracker (learned scorer) links them; results go to a TrackRun and its TrackBox rows (a retry replaces
-this job's earlier run)."""
+tracker (learned scorer) links them; the whole clip is known here, unlike in a stream, so tracks can be
+completed offline (`backfill`, `fill_gaps`: `model.track.gaps`). Results go to a TrackRun and its
+TrackBox rows (a retry replaces this job's earlier run)."""
 
 from __future__ import annotations
 
@@ -25,6 +26,9 @@ class Params(BaseModel):
     preset: str = Field("default", description="tracker preset: default, kitti or kitti-mono")
     ablation: str | None = Field(None, description="one of the paper's ablation rows")
     settings: dict[str, Any] = Field(default_factory=dict, description="tracker settings overriding the preset")
+    backfill: bool = Field(False, description="also report each track's detections from before it was confirmed")
+    fill_gaps: int = Field(0, ge=0, le=1000, description="fill holes of up to this many frames inside a track "
+                                                         "by interpolation (0: off); filled boxes are marked")
 
     @model_validator(mode="after")
     def _valid_config(self) -> Params:
@@ -42,6 +46,7 @@ def run(ctx: JobContext, params: Params) -> dict:
 
     from model.nets import load_model
     from model.track import Tracker
+    from model.track.gaps import backfill_tentative, fill_gaps
     from model.track.learned import LearnedScorer
     from server.db.models import ModelVersion, TrackBox, TrackRun
 
@@ -61,14 +66,18 @@ def run(ctx: JobContext, params: Params) -> dict:
     ctx.storage.download(checkpoint_key, ckpt)
     model = load_model(ckpt)
     tracker = Tracker(config, LearnedScorer(model))
-    states, seconds = [], 0.0
+    states, tentative, seconds = [], [], 0.0
     for frame, path in enumerate(seq.image_paths):
         image = cv2.cvtColor(cv2.imread(str(path), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
         dets = model.detect(image)
+        pose = None if seq.poses is None else seq.poses[frame]
         start = thread_time()
-        states += tracker.update(dets, None if seq.poses is None else seq.poses[frame])
+        states += tracker.update(dets, pose)
         seconds += thread_time() - start
+        if params.backfill:
+            tentative += tracker.tentative_states(pose)
         ctx.progress(0.05 + 0.85 * (frame + 1) / len(seq.image_paths), f"tracking frame {frame + 1}/{seq.num_frames}")
+    states = fill_gaps(backfill_tentative(states, tentative), params.fill_gaps)
     ctx.progress(0.92, "saving")
     names = dict(enumerate(model.config.classes))
     with ctx.session() as session:
@@ -83,7 +92,8 @@ def run(ctx: JobContext, params: Params) -> dict:
         run_id = run_row.id
     ctx.progress(1.0, "done")
     return {"run_id": run_id, "frames": seq.num_frames, "tracks": len({s.track_id for s in states}),
-            "boxes": len(states), "association_fps": seq.num_frames / max(seconds, 1e-9)}
+            "boxes": len(states), "interpolated": sum(s.interpolated for s in states),
+            "association_fps": seq.num_frames / max(seconds, 1e-9)}
 
 
 def track_boxes(run_id: int, states, names: dict[int, str]) -> list:
@@ -96,7 +106,8 @@ def track_boxes(run_id: int, states, names: dict[int, str]) -> list:
     return [TrackBox(run_id=run_id, frame=s.frame, track_id=s.track_id, cls=names.get(s.cls, str(s.cls)),
                      score=float(s.score), x1=s.box[0], y1=s.box[1], x2=s.box[2], y2=s.box[3],
                      cx=part(s.center_cam, 0), cy=part(s.center_cam, 1), cz=part(s.center_cam, 2),
-                     wx=part(s.center_world, 0), wy=part(s.center_world, 1), wz=part(s.center_world, 2))
+                     wx=part(s.center_world, 0), wy=part(s.center_world, 1), wz=part(s.center_world, 2),
+                     interpolated=s.interpolated)
             for s in states]
 
 
@@ -120,5 +131,5 @@ def run_states(session, run_id: int, frame_from: int | None = None, frame_to: in
     classes = {name: i for i, name in enumerate(sorted({r.cls for r in rows}))}
     states = [TrackState(r.frame, r.track_id, (r.x1, r.y1, r.x2, r.y2), r.score, classes[r.cls],
                          None if r.cz is None else (r.cx, r.cy, r.cz),
-                         None if r.wz is None else (r.wx, r.wy, r.wz)) for r in rows]
+                         None if r.wz is None else (r.wx, r.wy, r.wz), r.interpolated) for r in rows]
     return states, {i: name for name, i in classes.items()}
