@@ -27,10 +27,14 @@ def _lerp(a: tuple[float, ...] | None, b: tuple[float, ...] | None, t: np.ndarra
     return [tuple(v) for v in (va + t[:, None] * (vb - va)).tolist()]
 
 
+def _frame_order(state: TrackState) -> tuple[int, int]:
+    return state.frame, state.track_id
+
+
 def backfill_tentative(states: list[TrackState], tentative: list[TrackState]) -> list[TrackState]:
     """`states` with the tentative states (`Tracker.tentative_states`) of every track confirmed later."""
     confirmed = {s.track_id for s in states}
-    return sorted(states + [s for s in tentative if s.track_id in confirmed], key=lambda s: (s.frame, s.track_id))
+    return sorted(states + [s for s in tentative if s.track_id in confirmed], key=_frame_order)
 
 
 def fill_gaps(states: list[TrackState], max_gap: int) -> list[TrackState]:
@@ -54,4 +58,4 @@ def fill_gaps(states: list[TrackState], max_gap: int) -> list[TrackState]:
             score = min(before.score, after.score)
             filled += [TrackState(before.frame + k + 1, before.track_id, boxes[k], score, before.cls, cams[k],
                                   worlds[k], interpolated=True) for k in range(missing)]
-    return sorted(filled, key=lambda s: (s.frame, s.track_id))
+    return sorted(filled, key=_frame_order)
