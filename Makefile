@@ -30,7 +30,7 @@ bench: install checkpoints/kitti-like/train-no3d/model.pt
 	$(BIN)/python bench/run_all.py
 
 # The trained checkpoint of the benchmarks: the `small` network on generated kitti-like clips, with
-# its held-out metrics (checkpoints/kitti-like/metrics.json). About 50 min on 2 CPU cores; interrupted
+# its held-out metrics (checkpoints/kitti-like/metrics.json). About 75 min on 2 CPU cores; interrupted
 # runs continue. LABELS=truth trains it on the true 3D centres instead (Table 4's upper bound).
 LABELS ?= sfm
 CHECKPOINT_DIR := checkpoints/kitti-like$(if $(filter truth,$(LABELS)),-truth,)

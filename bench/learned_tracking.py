@@ -70,7 +70,7 @@ def main() -> None:
     parser.add_argument("--work", type=Path, default=Path("bench/out/learned_tracking"))
     args = parser.parse_args()
     if not args.checkpoint.is_file():
-        sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about 50 minutes on 2 CPU cores)")
+        sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about 75 minutes on 2 CPU cores)")
     overrides = parse_settings(args.overrides)
     configs = {row: make_config("kitti-mono", row, **overrides) for row in ["baseline", *args.rows, "+3d"]}
     gnn_rows = [row for row, config in configs.items() if config.use_gnn and not config.use_3d]

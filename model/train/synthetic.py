@@ -34,14 +34,14 @@ RECIPE_COMMAND = ".venv/bin/python -m model.train.synthetic --out {out} --labels
 
 @dataclass
 class SyntheticRecipe:
-    """Clips and schedule; the defaults train the `small` network in about 50 minutes on 2 CPU cores.
+    """Clips and schedule; the defaults train the `small` network in about 75 minutes on 2 CPU cores.
 
-    16 training clips at half the epochs of 8 (the same steps) gave the tracker on the validation
-    clips (seeds 700-703, 710-713) HOTA +3.1 (full) and +4.5 (baseline), and the network's 3D AbsRel
-    0.057-0.065 against 0.070-0.077 for the paper's labels of the same objects: held-out clips reward
-    more scenes rather than more passes over a few (bench/README.md, "The checkpoint now")."""
+    More scenes rather than more passes over a few: 32 training clips at half the epochs of 16 (about
+    the same steps) gave the full tracker on the validation clips (seeds 700-703, 710-713, kitti-mono)
+    HOTA +0.7 and MOTA +3.3 (a better detector), IDF1 -0.9 and 28 more ID switches; 16 clips at half
+    the epochs of 8 had gained HOTA +3.1 (bench/README.md, "The checkpoint now")."""
 
-    train_clips: int = 16
+    train_clips: int = 32
     heldout_clips: int = 2
     frames: int = 60
     width: int = 624
@@ -63,8 +63,8 @@ class SyntheticRecipe:
     nms_iou: float = 0.3
     train: dict[str, Any] = field(default_factory=lambda: {
         "batch_size": 4, "input_size": [192, 640], "lr": 1e-3, "reid_lr": 1e-3, "warmup_iters": 100,
-        "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 4, "epochs_3drl": 2, "epochs_assoc": 2,
-        "epochs_gnn": 2, "reid_max_crops_per_track": 8, "max_objects": 24, "checkpoint_every": 100,
+        "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 2, "epochs_3drl": 1, "epochs_assoc": 1,
+        "epochs_gnn": 1, "reid_max_crops_per_track": 8, "max_objects": 24, "checkpoint_every": 100,
     })
 
     def __post_init__(self) -> None:

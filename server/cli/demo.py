@@ -11,7 +11,7 @@ EXPECTED_QUALITY = (
     "scratch on 4 clips of 40 frames): on the held-out clip HOTA about 0.35, MOTA about 0.3, IDF1 about\n"
     "0.5 (measured: 0.37 / 0.32 / 0.50, 14 ID switches) and learned 3D centres at AbsRel about 0.17\n"
     "(delta<1.25 0.73). The SfM labeller covers about a third of the tracks at this resolution. The\n"
-    "`small` network of `make checkpoint` (about 50 minutes on 2 cores) reaches HOTA 0.63-0.64 on held-out\n"
+    "`small` network of `make checkpoint` (about 75 minutes on 2 cores) reaches HOTA 0.64-0.65 on held-out\n"
     "clips, ahead of the baseline without 3D by the paper's IDF1 margin but not yet its MOTA one: see\n"
     "bench/README.md."
 )
