@@ -39,7 +39,8 @@ class SyntheticRecipe:
     More scenes rather than more passes over a few: 32 training clips at half the epochs of 16 (about
     the same steps) gave the full tracker on the validation clips (seeds 700-703, 710-713, kitti-mono)
     HOTA +0.7 and MOTA +3.3 (a better detector), IDF1 -0.9 and 28 more ID switches; 16 clips at half
-    the epochs of 8 had gained HOTA +3.1 (bench/README.md, "The checkpoint now")."""
+    the epochs of 8 had gained HOTA +3.1 (bench/README.md, "The checkpoint now"). A 3DRL stage of 2
+    epochs fit the labels better but gave 28 more ID switches and MOTA -0.6 on the same clips."""
 
     train_clips: int = 32
     heldout_clips: int = 2
