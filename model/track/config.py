@@ -19,7 +19,11 @@ class TrackerConfig:
     high_score: float = 0.5  # detections at or above it may start tracks and enter the first stage
     low_score: float = 0.1  # detections below it are dropped; between the two they feed the second stage
     max_age: int = 30  # frames a tracklet may stay unseen before it ends
-    min_hits: int = 3  # matches before a new tracklet is reported; tentative ones end at their first miss
+    min_hits: int = 3  # matches before a new tracklet is reported
+    # Frames a tentative (not yet confirmed) tracklet may stay unseen before it ends; 0, as in DeepSORT and
+    # ByteTrack, ends it at its first miss. A car whose second detection falls under the score floor
+    # otherwise starts again from zero matches, and its next frames are missed too (docs/tracking.md).
+    tentative_max_age: int = 0
     iou_threshold: float = 0.3  # least IoU of a pair in the final 2D-IoU stage
     low_iou: float = 0.0  # least IoU with the tracklet's predicted box in the low-score stage (ByteTrack: 0.5)
     ema: float | None = None  # appearance momentum; None keeps the plain average of all detections
@@ -61,8 +65,13 @@ class TrackerConfig:
                 raise ValueError(f"{name} must lie in 0..1, got {getattr(self, name)}")
         if self.low_score > self.high_score:
             raise ValueError(f"low_score ({self.low_score}) is above high_score ({self.high_score})")
-        if self.min_hits < 1 or self.max_age < 0 or self.lost_gate_hits < 0:
-            raise ValueError("min_hits must be at least 1, max_age and lost_gate_hits at least 0")
+        if self.min_hits < 1:
+            raise ValueError(f"min_hits must be at least 1, got {self.min_hits}")
+        for name in ("max_age", "tentative_max_age", "lost_gate_hits"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be at least 0, got {getattr(self, name)}")
+        if self.tentative_max_age > self.max_age:
+            raise ValueError(f"tentative_max_age ({self.tentative_max_age}) is above max_age ({self.max_age})")
 
     def replace(self, **changes: object) -> TrackerConfig:
         return dataclasses.replace(self, **changes)
@@ -79,9 +88,11 @@ PRESETS: dict[str, TrackerConfig] = {
     # tracklet's predicted box as in ByteTrack; and a tracklet seen a frame ago may keep a box that overlaps
     # it, whatever a jittery centre, a truncated box's aspect or (at IoU 0.5) a half-hidden car's appearance
     # tells the gates, and a car back after a gap passes the box gate on its place and height, its 3D centre
-    # and appearance doing the rest (all chosen on validation clips).
+    # and appearance doing the rest; and a new car's tracklet survives one frame its box is missing (all
+    # chosen on validation clips).
     "kitti-mono": TrackerConfig(alpha=0.3, high_score=0.2, low_score=0.18, low_iou=0.5, box_gate=True,
-                                recent_iou=0.2, recent_appearance_iou=0.5, lost_gate_hits=15, sim3d_scale=5.0),
+                                recent_iou=0.2, recent_appearance_iou=0.5, lost_gate_hits=15, sim3d_scale=5.0,
+                                tentative_max_age=1),
 }
 
 # The paper's ablation rows (Tables 2, 3 and 5), as changes to a preset.

@@ -273,7 +273,7 @@ class Tracker:
                 self.book[fresh, 0] = 1
             self.kf3d.update(rows[seen], centers[cols[seen]], self.s3d_inv[rows[seen]])
         self._start(dets, new, centers, world_from_camera)
-        alive = self.since <= np.where(self.confirmed, cfg.max_age, 0)
+        alive = self.since <= np.where(self.confirmed, cfg.max_age, cfg.tentative_max_age)
         if not alive.all():
             self.tracks = [t for t, a in zip(self.tracks, alive) if a]
             self.kf3d.keep(alive)

@@ -71,6 +71,18 @@ def test_an_occlusion_beyond_max_age_starts_a_new_track():
     assert len({s.track_id for s in states}) == 2
 
 
+@pytest.mark.parametrize("tentative_max_age, first_reported", [(0, 7), (1, 6)])
+def test_a_new_object_missed_once_before_it_is_confirmed_keeps_its_matches_with_tentative_max_age(
+        tentative_max_age: int, first_reported: int):
+    """Seen from frame 3, missed at frame 4: at 0 its tracklet ends and a new one needs three more matches
+    (min_hits 3: reported from frame 7); at 1 it survives the miss and its third match is frame 6."""
+    scene = {f: dets([box_at(300 + 2 * f)], centers=[[(300 + 2 * f - 450) / 50, 0, 15.0]])
+             for f in [3] + list(range(5, 12))}
+    states, _ = track_sequence(Tracker(make_config("default", tentative_max_age=tentative_max_age)), scene, 12)
+    assert min(s.frame for s in states) == first_reported
+    assert {s.frame for s in states} == set(range(first_reported, 12))
+
+
 def test_low_score_detections_continue_tracks_but_never_start_them():
     scene = {f: dets([box_at(300 + 3 * f), box_at(700)], scores=np.array([0.9 if f < 5 else 0.3, 0.3]))
              for f in range(12)}
@@ -139,6 +151,10 @@ def test_unknown_settings_are_refused():
         make_config("default", low_score=0.7)
     with pytest.raises(ValueError, match="motion"):
         make_config("default", motion="kf4d")
+    with pytest.raises(ValueError, match="tentative_max_age"):
+        make_config("default", tentative_max_age=-1)
+    with pytest.raises(ValueError, match=r"tentative_max_age \(31\) is above max_age \(30\)"):
+        make_config("default", tentative_max_age=31)
 
 
 @pytest.fixture(scope="module")
