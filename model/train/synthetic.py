@@ -14,7 +14,8 @@ labeller settings than the recipe's are made again, and the network is then trai
     OUT/train/model.pt               the checkpoint (+ log.jsonl); `load_model` reads it
     OUT/train-no3d/model.pt          the same detector and ReID, no 3DRL, and a GNN trained on appearance
                                      alone: the "+ GNN" ablation rows' association (bench/learned_tracking.py)
-    OUT/metrics.json                 the recipe, the training losses and the held-out evaluation
+    OUT/metrics.json                 the recipe, the training losses, the held-out evaluation and the
+                                     versions of the numeric packages that wrote it
 """
 
 from __future__ import annotations
@@ -30,6 +31,9 @@ if TYPE_CHECKING:
     from model.nets import NetConfig
 
 RECIPE_COMMAND = ".venv/bin/python -m model.train.synthetic --out {out} --labels {labels} --train-seed {seed}"
+# The packages whose arithmetic the checkpoint depends on: two runs of the recipe that differ are
+# first compared on these.
+NUMERIC_PACKAGES = ("torch", "torchvision", "numpy", "scipy", "pycolmap", "opencv-python-headless")
 
 
 @dataclass
@@ -195,6 +199,20 @@ def train_gnn_without_3d(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[s
     return _train_into(out / "train-no3d", out, recipe, say, net, False, init=start, stages=["gnn"])
 
 
+def package_versions() -> dict[str, str]:
+    """The installed versions of `NUMERIC_PACKAGES` (those installed) and of Python."""
+    import platform
+    from importlib import metadata
+
+    versions = {"python": platform.python_version()}
+    for name in NUMERIC_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return versions
+
+
 def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True) -> dict[str, Any]:
     """Run (or finish) every stage; returns what OUT/metrics.json records."""
     recipe = recipe or SyntheticRecipe()
@@ -233,7 +251,8 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
     ablation = timed("train_no3d", train_gnn_without_3d)
     command = RECIPE_COMMAND.format(out=out, labels=recipe.labels, seed=recipe.train.get("seed", 0))
     record: dict[str, Any] = {"command": command, "recipe": asdict(recipe), "pseudolabels": pseudo,
-                              "training": trained, "training_no3d": ablation, "seconds": seconds}
+                              "training": trained, "training_no3d": ablation, "seconds": seconds,
+                              "versions": package_versions()}
     if evaluate:
         from model.nets import load_model
         from model.track.evaluation import evaluate_clips, load_eval_clips
