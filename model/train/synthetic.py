@@ -21,6 +21,7 @@ labeller settings than the recipe's are made again, and the network is then trai
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import time
 from dataclasses import asdict, dataclass, field
@@ -136,6 +137,8 @@ def pseudolabel(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[str, dict[
             report = run(from_kitti(load_sequence(clip_root(out, name, sfm_size(recipe)), name, require_labels=True)),
                          folder, config).report
         reports[name] = {k: report[k] for k in ("points", "tracks", "tracks_labelled", "labels", "seconds_total")}
+        # two runs of the recipe that train different networks are first compared on these
+        reports[name]["labels_sha256"] = hashlib.sha256((folder / "labels.txt").read_bytes()).hexdigest()
     return reports
 
 
