@@ -15,7 +15,7 @@ labeller settings than the recipe's are made again, and the network is then trai
     OUT/train-no3d/model.pt          the same detector and ReID, no 3DRL, and a GNN trained on appearance
                                      alone: the "+ GNN" ablation rows' association (bench/learned_tracking.py)
     OUT/metrics.json                 the recipe, the training losses, the held-out evaluation and the
-                                     versions of the numeric packages that wrote it
+                                     environment that wrote it (package versions, CPU)
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 
 RECIPE_COMMAND = ".venv/bin/python -m model.train.synthetic --out {out} --labels {labels} --train-seed {seed}"
 # The packages whose arithmetic the checkpoint depends on: two runs of the recipe that differ are
-# first compared on these.
+# first compared on these and on the CPU (torch picks its kernels by the CPU's vector instructions).
 NUMERIC_PACKAGES = ("torch", "torchvision", "numpy", "scipy", "pycolmap", "opencv-python-headless")
 
 
@@ -202,18 +202,26 @@ def train_gnn_without_3d(out: Path, recipe: SyntheticRecipe, say: Any) -> dict[s
     return _train_into(out / "train-no3d", out, recipe, say, net, False, init=start, stages=["gnn"])
 
 
-def package_versions() -> dict[str, str]:
-    """The installed versions of `NUMERIC_PACKAGES` (those installed) and of Python."""
+def environment() -> dict[str, Any]:
+    """Python, the installed versions of `NUMERIC_PACKAGES`, the CPU and torch's kernels and threads."""
     import platform
     from importlib import metadata
 
-    versions = {"python": platform.python_version()}
+    import torch
+
+    env: dict[str, Any] = {"python": platform.python_version()}
     for name in NUMERIC_PACKAGES:
         try:
-            versions[name] = metadata.version(name)
+            env[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             continue
-    return versions
+    cpuinfo = Path("/proc/cpuinfo")
+    lines = cpuinfo.read_text().splitlines() if cpuinfo.is_file() else []
+    models = [line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")]
+    env["cpu"] = models[0] if models else platform.processor()
+    env["torch_cpu_capability"] = torch.backends.cpu.get_cpu_capability()
+    env["torch_threads"] = torch.get_num_threads()
+    return env
 
 
 def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True) -> dict[str, Any]:
@@ -255,7 +263,7 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
     command = RECIPE_COMMAND.format(out=out, labels=recipe.labels, seed=recipe.train.get("seed", 0))
     record: dict[str, Any] = {"command": command, "recipe": asdict(recipe), "pseudolabels": pseudo,
                               "training": trained, "training_no3d": ablation, "seconds": seconds,
-                              "versions": package_versions()}
+                              "environment": environment()}
     if evaluate:
         from model.nets import load_model
         from model.track.evaluation import evaluate_clips, load_eval_clips
