@@ -9,11 +9,11 @@ import typer
 EXPECTED_QUALITY = (
     "What to expect at this budget (6-13 minutes on 2 CPU cores, the narrow network trained from\n"
     "scratch on 4 clips of 40 frames): on the held-out clip HOTA about 0.35, MOTA about 0.3, IDF1 about\n"
-    "0.5 (measured: 0.37 / 0.32 / 0.50, 14 ID switches) and learned 3D centres at AbsRel about 0.17\n"
+    "0.5 (measured: 0.35 / 0.34 / 0.51, 11 ID switches) and learned 3D centres at AbsRel about 0.17\n"
     "(delta<1.25 0.73). The SfM labeller covers about a third of the tracks at this resolution. The\n"
-    "`small` network of `make checkpoint` (about 75 minutes on 2 cores) reaches HOTA 0.64-0.65 on held-out\n"
-    "clips, ahead of the baseline without 3D by the paper's IDF1 margin but not yet its MOTA one: see\n"
-    "bench/README.md."
+    "`small` network of `make checkpoint` (about 75 minutes on 2 cores) reaches HOTA 0.63-0.65 on held-out\n"
+    "clips, ahead of the baseline without 3D in IDF1 (+0.8 to +3.8, by training run) and ID switches, but\n"
+    "not yet by the paper's MOTA margin: see bench/README.md."
 )
 
 
