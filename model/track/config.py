@@ -86,10 +86,10 @@ PRESETS: dict[str, TrackerConfig] = {
     # and the centres' frame-to-frame jitter needs the default process noise and a wider 3D similarity. The
     # small network's boxes scored under 0.2 are mostly off target, so none enters the low-score stage (a
     # low-score box, where a lower `low_score` lets one in, must overlap the tracklet's predicted box as in
-    # ByteTrack); and a tracklet seen a frame ago may keep a box that overlaps
-    # it, whatever a jittery centre, a truncated box's aspect or (at IoU 0.5) a half-hidden car's appearance
-    # tells the gates, and a car back after a gap passes the box gate on its place and height, its 3D centre
-    # and appearance doing the rest (all chosen on validation clips).
+    # ByteTrack); and a tracklet seen a frame ago may keep a box that overlaps it, whatever a jittery
+    # centre, a truncated box's aspect or (at IoU 0.5) a half-hidden car's appearance tells the gates, and
+    # a car back after a gap passes the box gate on its place and height, its 3D centre and appearance
+    # doing the rest (all chosen on validation clips).
     "kitti-mono": TrackerConfig(alpha=0.3, high_score=0.2, low_score=0.2, low_iou=0.5, box_gate=True,
                                 recent_iou=0.2, recent_appearance_iou=0.5, lost_gate_hits=15, sim3d_scale=5.0),
 }
