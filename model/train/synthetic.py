@@ -216,9 +216,16 @@ def environment() -> dict[str, Any]:
         except metadata.PackageNotFoundError:
             continue
     cpuinfo = Path("/proc/cpuinfo")
-    lines = cpuinfo.read_text().splitlines() if cpuinfo.is_file() else []
-    models = [line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")]
-    env["cpu"] = models[0] if models else platform.processor()
+    first: dict[str, str] = {}  # the first CPU's fields
+    for line in cpuinfo.read_text().splitlines() if cpuinfo.is_file() else []:
+        key, _, value = line.partition(":")
+        first.setdefault(key.strip(), value.strip())
+    env["cpu"] = first.get("model name", platform.processor())
+    # A virtual machine's model name is often generic; the model number, the cache (GEMM kernels block by
+    # it) and the vector extensions tell two hosts apart.
+    env["cpu_id"] = " ".join(f"{k} {first[k]}" for k in ("cpu family", "model", "stepping") if k in first)
+    env["cpu_cache"] = first.get("cache size", "")
+    env["cpu_vector_isa"] = sorted(f for f in first.get("flags", "").split() if f.startswith(("avx", "amx", "fma")))
     env["torch_cpu_capability"] = torch.backends.cpu.get_cpu_capability()
     env["torch_threads"] = torch.get_num_threads()
     return env

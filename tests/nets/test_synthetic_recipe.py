@@ -23,7 +23,8 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
     assert set(saved["training"]["losses"]) == {"reid", "det", "3drl", "assoc"}
     assert saved["pseudolabels"]["0000"]["labels"] > 0
     assert len(saved["pseudolabels"]["0000"]["labels_sha256"]) == 64
-    assert {"python", "torch", "numpy", "pycolmap", "cpu", "torch_cpu_capability"} <= set(saved["environment"])
+    assert {"python", "torch", "numpy", "pycolmap", "cpu", "cpu_id", "cpu_vector_isa",
+            "torch_cpu_capability"} <= set(saved["environment"])
     # SfM labelled the same clip rendered at KITTI's resolution: the same objects, with the same ids
     full = load_sequence(clip_root(tmp_path, "0000", (1242, 375)), "0000", require_labels=True)
     assert full.image_size == (1242, 375)
