@@ -71,10 +71,16 @@ class SyntheticRecipe:
     # (boxes at IoU 0.3-0.7) and each starts a tracklet; 0.3 gave a higher HOTA than 0.4, 0.5 and 0.7 in
     # every tracker row on 4 validation clips (seeds 700-703, used by no training run or benchmark).
     nms_iou: float = 0.3
+    # L3D's weight: at 1.0 the 3D loss pulls the `small` network's shared backbone from detection (HOTA -2.9
+    # against the baseline network on 4 held-out clips); of 1.0, 0.3, 0.1 and 0.03, trained on from the end
+    # of the det stage, 0.03 gave the full tracker the highest HOTA and MOTA on the validation clips (seeds
+    # 700-703, 710-713): 68.1 and 80.5 against 65.0 and 78.4 at 1.0, with 95 ID switches against 83. On the
+    # benchmark's 12 held-out clips it gains HOTA +2.3 and MOTA +1.4 over 1.0, with 179 ID switches against
+    # 136 (bench/README.md, "The 3D loss weight" and "An eighth run").
     train: dict[str, Any] = field(default_factory=lambda: {
         "batch_size": 4, "input_size": [192, 640], "lr": 1e-3, "reid_lr": 1e-3, "warmup_iters": 100,
         "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 2, "epochs_3drl": 1, "epochs_assoc": 1,
-        "epochs_gnn": 1, "reid_max_crops_per_track": 8, "max_objects": 24, "checkpoint_every": 100,
+        "epochs_gnn": 1, "reid_max_crops_per_track": 8, "max_objects": 24, "checkpoint_every": 100, "w_3d": 0.03,
     })
 
     def __post_init__(self) -> None:
