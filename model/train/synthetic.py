@@ -77,8 +77,8 @@ class SyntheticRecipe:
     # 700-703, 710-713): 68.1 and 80.5 against 65.0 and 78.4 at 1.0, with 95 ID switches against 83. On the
     # benchmark's 12 held-out clips it gains HOTA +2.3 and MOTA +1.4 over 1.0, with 179 ID switches against
     # 136 (bench/README.md, "The 3D loss weight" and "An eighth run"). The depth loss stays at TrainConfig's
-    # `w_depth` 0.1: without it the detector is the baseline network's and the tracker gains (HOTA +0.6, MOTA
-    # +1.3 on the 12 clips), but the centres' AbsRel doubles, 0.256 against 0.131 ("A ninth run").
+    # `w_depth` 0.1: without it the detector nearly matches the baseline network's and the tracker gains (HOTA +0.6,
+    # MOTA +1.3 on the 12 clips), but the centres' AbsRel doubles, 0.256 against 0.131 ("A ninth run").
     train: dict[str, Any] = field(default_factory=lambda: {
         "batch_size": 4, "input_size": [192, 640], "lr": 1e-3, "reid_lr": 1e-3, "warmup_iters": 100,
         "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 2, "epochs_3drl": 1, "epochs_assoc": 1,

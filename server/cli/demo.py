@@ -11,9 +11,9 @@ EXPECTED_QUALITY = (
     "scratch on 4 clips of 40 frames): on the held-out clip HOTA about 0.35, MOTA about 0.3, IDF1 about\n"
     "0.5 (measured: 0.35 / 0.34 / 0.51, 11 ID switches) and learned 3D centres at AbsRel about 0.17\n"
     "(delta<1.25 0.73). The SfM labeller covers about a third of the tracks at this resolution. The\n"
-    "`small` network of `make checkpoint` (about 75 minutes on 2 cores) reaches HOTA 0.63-0.65 on held-out\n"
-    "clips, ahead of the baseline without 3D in IDF1 (+0.8 to +3.8, by training run) and ID switches, but\n"
-    "not yet by the paper's MOTA margin: see bench/README.md."
+    "`small` network of `make checkpoint` (about 100 minutes on 2 cores) reaches HOTA 0.67-0.68 on held-out\n"
+    "clips, ahead of the baseline network without 3D in IDF1 (+0.6 to +1.0), but not yet by the paper's\n"
+    "margins in MOTA and ID switches: see bench/README.md."
 )
 
 
