@@ -61,7 +61,8 @@ class P3DTrackLoss(nn.Module):
         c3d_mask = batch["c3d_mask"].float()
         depth = gather(out["depth"], ind)[..., 0].float().clamp(max=8.0).exp()
         parts["depth"] = uncertain_l1(depth, batch["c3d"][..., 2], gather(out["depth_logvar"], ind)[..., 0], c3d_mask)
-        weights = {"heatmap": cfg.w_heatmap, "box": cfg.w_box, "offset": cfg.w_offset, "depth": cfg.w_depth}
+        weights = {"heatmap": cfg.w_heatmap, "box": cfg.w_box, "offset": cfg.w_offset,
+                   "depth": cfg.w_depth if stage in cfg.depth_stages else 0.0}
         centers = None
         if stage in ("3drl", "assoc") and model.rep3d is not None:
             centers, logvar = model.centers_at(out, ind)

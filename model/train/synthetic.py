@@ -91,6 +91,26 @@ class SyntheticRecipe:
         if self.sfm_center not in ("barycentre", "cuboid"):
             raise ValueError(f"sfm_center must be 'barycentre' or 'cuboid', got {self.sfm_center!r}")
 
+    def set_training(self, assignments: list[str]) -> None:
+        """`key=value` TrainConfig assignments over `train` (an experiment): TrainConfig checks and names each."""
+        from model.train import TrainConfig
+
+        merged = TrainConfig.from_dict({**TrainConfig().to_dict(), **self.train}).override(assignments).to_dict()
+        self.train.update({key: merged[key] for key in (item.partition("=")[0] for item in assignments)})
+
+    def command(self, out: Path) -> str:
+        """The CLI command that trains this recipe: its training options that differ from the recipe's own as --set."""
+        def text(value: Any) -> str:
+            if isinstance(value, (list, tuple)):
+                return ",".join(map(text, value))
+            return value if isinstance(value, str) else json.dumps(value)
+
+        own = SyntheticRecipe().train
+        changed = [f"{key}={text(value)}" for key, value in self.train.items()
+                   if key != "seed" and json.dumps(value) != json.dumps(own.get(key))]
+        return RECIPE_COMMAND.format(out=out, labels=self.labels, seed=self.train.get("seed", 0)) + "".join(
+            f" --set {item}" for item in changed)
+
     def all_clips(self) -> list[str]:
         """Sequence names: the training clips first, then the held-out ones."""
         return [f"{i:04d}" for i in range(self.train_clips + self.heldout_clips)]
@@ -290,8 +310,7 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
     ablation = timed("train_no3d", train_gnn_without_3d)
     # The baseline network learns no 3D label, so the SfM and truth recipes would train the same one: truth skips it.
     baseline = timed("train_baseline", train_baseline_network) if recipe.labels == "sfm" else None
-    command = RECIPE_COMMAND.format(out=out, labels=recipe.labels, seed=recipe.train.get("seed", 0))
-    record: dict[str, Any] = {"command": command, "recipe": asdict(recipe), "pseudolabels": pseudo,
+    record: dict[str, Any] = {"command": recipe.command(out), "recipe": asdict(recipe), "pseudolabels": pseudo,
                               "training": trained, "training_no3d": ablation, "training_baseline": baseline,
                               "seconds": seconds,
                               "environment": environment()}
@@ -328,8 +347,15 @@ if __name__ == "__main__":
                         help="3D supervision: SfM pseudo labels (the method) or the true centres (an upper bound)")
     parser.add_argument("--train-seed", type=int, default=0,
                         help="seed of the network's initialisation and batches (another training run of the same data)")
+    parser.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE",
+                        help="a training option over the recipe's, e.g. w_depth=0.02 or depth_stages=3drl,assoc "
+                             "(TrainConfig's names; repeatable): an experiment, recorded in metrics.json")
     parser.add_argument("--no-eval", action="store_true", help="stop after training")
     args = parser.parse_args()
     recipe = SyntheticRecipe(labels=args.labels)
     recipe.train["seed"] = args.train_seed
+    try:
+        recipe.set_training(args.assignments)
+    except ValueError as exc:
+        parser.error(str(exc))
     main(args.out, recipe, evaluate=not args.no_eval)

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 from model.formats.kitti import load_sequence
 from model.formats.pseudolabels import read_pseudo_labels
@@ -79,3 +83,25 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
     objects = [o for o in seq.labels if o.has_3d and o.track_id >= 0]
     assert len(truth) == len(objects) > saved["pseudolabels"]["0000"]["labels"]
     assert all(abs(truth[(o.frame, o.track_id)] - o.center_3d).max() < 1e-3 for o in objects)
+
+
+def test_training_options_over_the_recipe_are_checked_and_recorded_in_its_command(tmp_path: Path) -> None:
+    recipe = SyntheticRecipe()
+    recipe.set_training(["w_depth=0.02", "depth_stages=3drl,assoc", "w_3d=0.03"])
+    assert recipe.train["w_depth"] == 0.02 and recipe.train["depth_stages"] == ("3drl", "assoc")
+    command = recipe.command(tmp_path)
+    assert command == (f".venv/bin/python -m model.train.synthetic --out {tmp_path} --labels sfm --train-seed 0"
+                       " --set w_depth=0.02 --set depth_stages=3drl,assoc")  # w_3d 0.03 is the recipe's own
+    again = SyntheticRecipe()
+    again.set_training(command.split(" --set ")[1:])
+    assert again == recipe
+    assert SyntheticRecipe().command(tmp_path).endswith("--train-seed 0")
+    with pytest.raises(ValueError, match="w_dept"):
+        recipe.set_training(["w_dept=1"])
+    with pytest.raises(ValueError, match="training option w_depth"):
+        recipe.set_training(["w_depth=deep"])
+    assert recipe.train["w_depth"] == 0.02  # a rejected assignment changes nothing
+    cli = subprocess.run([sys.executable, "-m", "model.train.synthetic", "--out", str(tmp_path / "x"),
+                          "--set", "epochs_det=two"], check=False, capture_output=True, text=True)
+    assert cli.returncode == 2 and "training option epochs_det: expected int" in cli.stderr
+    assert not (tmp_path / "x").exists()

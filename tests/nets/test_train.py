@@ -70,6 +70,24 @@ def test_objects_without_pseudo_label_get_no_3d_loss(tiny_kitti: tuple[Path, Pat
     torch.testing.assert_close(model.rep3d.mlp[-1].weight.grad, grad)
 
 
+def test_the_depth_loss_counts_only_in_its_stages(tiny_kitti: tuple[Path, Path]) -> None:
+    root, pseudo = tiny_kitti
+    net = NetConfig.tiny()
+    every = TrainConfig.tiny(flip_p=0.0)
+    later = every.override(["depth_stages=3drl,assoc"])
+    assert later.depth_stages == ("3drl", "assoc")
+    batch = collate([FrameDataset([clip_from_kitti(root, "0000", net.classes, pseudo)], every, net, pairs=False)[0]])
+    model = P3DTrackModel(net).eval()
+    with torch.no_grad():
+        det, det_later, rep, rep_later = (P3DTrackLoss(model, cfg)(batch, stage) for stage in ("det", "3drl")
+                                          for cfg in (every, later))
+    assert float(det["depth"]) > 0 and float(det_later["depth"]) == float(det["depth"])  # logged either way
+    assert float(det["total"] - det_later["total"]) == pytest.approx(every.w_depth * float(det["depth"]), rel=1e-5)
+    assert float(rep_later["total"]) == pytest.approx(float(rep["total"]))
+    with pytest.raises(ValueError, match="depth_stages.*reid"):
+        every.override(["depth_stages=reid,det"])
+
+
 def test_checkpoint_round_trip_is_bit_exact(tmp_path: Path) -> None:
     torch.manual_seed(3)
     model = P3DTrackModel(NetConfig.tiny(classes=("Car",)))
