@@ -76,13 +76,17 @@ class SyntheticRecipe:
     # of the det stage, 0.03 gave the full tracker the highest HOTA and MOTA on the validation clips (seeds
     # 700-703, 710-713): 68.1 and 80.5 against 65.0 and 78.4 at 1.0, with 95 ID switches against 83. On the
     # benchmark's 12 held-out clips it gains HOTA +2.3 and MOTA +1.4 over 1.0, with 179 ID switches against
-    # 136 (bench/README.md, "The 3D loss weight" and "An eighth run"). The depth loss stays at TrainConfig's
-    # `w_depth` 0.1: without it the detector nearly matches the baseline network's and the tracker gains (HOTA +0.6,
-    # MOTA +1.3 on the 12 clips), but the centres' AbsRel doubles, 0.256 against 0.131 ("A ninth run").
+    # 136 (bench/README.md, "The 3D loss weight" and "An eighth run"). The depth loss (`w_depth` 0.1) starts
+    # with the 3drl stage, so the det stage trains the detector as the baseline network's: on the validation
+    # clips the full tracker gained HOTA +0.73, MOTA +1.05 and IDF1 +1.22 with 86 ID switches against 95, and on
+    # the 12 held-out clips MOTA +1.12 with 149 against 179; the centres' AbsRel went from 0.131 to 0.186, still
+    # below the paper's labels' on the objects they cover (0.079 against 0.082). Without any depth loss it
+    # doubled, 0.256 ("A ninth run", "A tenth run").
     train: dict[str, Any] = field(default_factory=lambda: {
         "batch_size": 4, "input_size": [192, 640], "lr": 1e-3, "reid_lr": 1e-3, "warmup_iters": 100,
         "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 2, "epochs_3drl": 1, "epochs_assoc": 1,
         "epochs_gnn": 1, "reid_max_crops_per_track": 8, "max_objects": 24, "checkpoint_every": 100, "w_3d": 0.03,
+        "depth_stages": ["3drl", "assoc"],
     })
 
     def __post_init__(self) -> None:

@@ -12,8 +12,8 @@ EXPECTED_QUALITY = (
     "0.5 (measured: 0.35 / 0.34 / 0.51, 11 ID switches) and learned 3D centres at AbsRel about 0.17\n"
     "(delta<1.25 0.73). The SfM labeller covers about a third of the tracks at this resolution. The\n"
     "`small` network of `make checkpoint` (about 100 minutes on 2 cores) reaches HOTA 0.67-0.68 on held-out\n"
-    "clips, ahead of the baseline network without 3D in IDF1 (+0.6 to +1.0), but not yet by the paper's\n"
-    "margins in MOTA and ID switches: see bench/README.md."
+    "clips, ahead of the baseline network without 3D in IDF1 (+1.6 to +3.0) with about as many ID\n"
+    "switches or fewer, but not yet in MOTA (about -0.5; the paper's margin is +1.1): see bench/README.md."
 )
 
 

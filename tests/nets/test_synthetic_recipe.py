@@ -87,11 +87,11 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
 
 def test_training_options_over_the_recipe_are_checked_and_recorded_in_its_command(tmp_path: Path) -> None:
     recipe = SyntheticRecipe()
-    recipe.set_training(["w_depth=0.02", "depth_stages=3drl,assoc", "w_3d=0.03"])
-    assert recipe.train["w_depth"] == 0.02 and recipe.train["depth_stages"] == ("3drl", "assoc")
+    recipe.set_training(["w_depth=0.02", "depth_stages=det,3drl,assoc", "w_3d=0.03"])
+    assert recipe.train["w_depth"] == 0.02 and recipe.train["depth_stages"] == ("det", "3drl", "assoc")
     command = recipe.command(tmp_path)
     assert command == (f".venv/bin/python -m model.train.synthetic --out {tmp_path} --labels sfm --train-seed 0"
-                       " --set w_depth=0.02 --set depth_stages=3drl,assoc")  # w_3d 0.03 is the recipe's own
+                       " --set depth_stages=det,3drl,assoc --set w_depth=0.02")  # w_3d 0.03 is the recipe's own
     again = SyntheticRecipe()
     again.set_training(command.split(" --set ")[1:])
     assert again == recipe
