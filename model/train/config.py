@@ -9,6 +9,7 @@ STAGES = ("reid", "det", "3drl", "assoc")  # the paper's schedule, in order
 # The association head alone (GNN and matching) on a trained, frozen detector and ReID: how the "+ GNN"
 # ablation's network without 3D is made from the full one (model.train.synthetic).
 EXTRA_STAGES = ("gnn",)
+DETECTOR_STAGES = ("det", "3drl", "assoc")  # the stages whose loss includes the detection heads'
 
 
 def _scalar(raw: str) -> object:
@@ -42,7 +43,7 @@ class TrainConfig:
     w_depth: float = 0.1
     # The stages whose loss includes the depth head's. Inference never reads that head: it teaches the shared
     # backbone depth for 3DRL. Left out of "det", the detector trains as a network without 3D does.
-    depth_stages: tuple[str, ...] = ("det", "3drl", "assoc")
+    depth_stages: tuple[str, ...] = DETECTOR_STAGES
     w_3d: float = 1.0
     w_assoc: float = 0.5
     max_objects: int = 32  # per frame; the association QP has at most max_objects^2 variables
@@ -63,9 +64,9 @@ class TrainConfig:
         unknown = [s for s in self.stages if s not in STAGES + EXTRA_STAGES]
         if unknown:
             raise ValueError(f"unknown training stage(s) {unknown}; stages are {', '.join(STAGES + EXTRA_STAGES)}")
-        outside = [s for s in self.depth_stages if s not in ("det", "3drl", "assoc")]
+        outside = [s for s in self.depth_stages if s not in DETECTOR_STAGES]
         if outside:
-            raise ValueError(f"depth_stages {outside}: the depth loss belongs to the stages det, 3drl and assoc")
+            raise ValueError(f"depth_stages {outside}: the depth loss belongs to the stages {', '.join(DETECTOR_STAGES)}")
         if self.batch_size < 1 or self.max_objects < 1 or self.pair_gap < 1:
             raise ValueError("batch_size, max_objects and pair_gap must be at least 1")
         if self.input_size[0] % 32 or self.input_size[1] % 32:

@@ -352,7 +352,7 @@ if __name__ == "__main__":
     parser.add_argument("--train-seed", type=int, default=0,
                         help="seed of the network's initialisation and batches (another training run of the same data)")
     parser.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE",
-                        help="a training option over the recipe's, e.g. w_depth=0.02 or depth_stages=3drl,assoc "
+                        help="a training option over the recipe's, e.g. w_depth=0.02 or depth_stages=det,3drl,assoc "
                              "(TrainConfig's names; repeatable): an experiment, recorded in metrics.json")
     parser.add_argument("--no-eval", action="store_true", help="stop after training")
     args = parser.parse_args()
