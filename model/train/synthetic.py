@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from model.nets import NetConfig
+    from model.train import TrainConfig
 
 RECIPE_COMMAND = ".venv/bin/python -m model.train.synthetic --out {out} --labels {labels} --train-seed {seed}"
 # The packages whose arithmetic the checkpoint depends on: two runs of the recipe that differ are
@@ -95,11 +96,15 @@ class SyntheticRecipe:
         if self.sfm_center not in ("barycentre", "cuboid"):
             raise ValueError(f"sfm_center must be 'barycentre' or 'cuboid', got {self.sfm_center!r}")
 
-    def set_training(self, assignments: list[str]) -> None:
-        """`key=value` TrainConfig assignments over `train` (an experiment): TrainConfig checks and names each."""
+    def train_config(self, **options: Any) -> TrainConfig:
+        """TrainConfig's defaults, then the recipe's schedule and network, then `options`."""
         from model.train import TrainConfig
 
-        merged = TrainConfig.from_dict({**TrainConfig().to_dict(), **self.train}).override(assignments).to_dict()
+        return TrainConfig.from_dict({**TrainConfig().to_dict(), **self.train, "net": self.net, **options})
+
+    def set_training(self, assignments: list[str]) -> None:
+        """`key=value` TrainConfig assignments over `train` (an experiment): TrainConfig checks and names each."""
+        merged = self.train_config().override(assignments).to_dict()
         self.train.update({key: merged[key] for key in (item.partition("=")[0] for item in assignments)})
 
     def command(self, out: Path) -> str:
@@ -199,13 +204,13 @@ def _train_into(folder: Path, out: Path, recipe: SyntheticRecipe, say: Any, net:
     """Train (or resume) a network on the recipe's training clips into `folder`, with their 3D labels or
     without; a finished run (model.pt there) is read, not redone. `options`: TrainConfig values."""
     from model.nets import read_checkpoint
-    from model.train import TrainConfig, clip_from_kitti, train
+    from model.train import clip_from_kitti, train
 
     final = folder / "model.pt"
     if final.is_file():
         payload = read_checkpoint(final)
         return {"steps": payload["step"], "losses": payload.get("metrics", {})}
-    cfg = TrainConfig.from_dict({**TrainConfig().to_dict(), **recipe.train, "net": recipe.net, **options})
+    cfg = recipe.train_config(**options)
     names, _ = recipe.clip_names()
     clips = [clip_from_kitti(clip_root(out, n), n, net.classes,
                              label_file(out, recipe, n) if with_labels else None) for n in names]
