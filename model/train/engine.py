@@ -167,11 +167,14 @@ class Trainer:
         """(epoch, batch) from step `start` on, forever; epochs reseed the augmentation."""
         if stage == "reid":
             assert self.bank is not None
-            rng = np.random.default_rng([self.cfg.seed, self.rt.rank, start])
+            rng = np.random.default_rng([self.cfg.seed, self.rt.rank, 0])
             per_epoch = self.bank.steps_per_epoch(self.cfg.reid_ids_per_batch)
+            shape = (self.cfg.reid_ids_per_batch, self.cfg.reid_crops_per_id)
+            for _ in range(start):  # a resumed run replays the draws of the steps done: the batches stay the same
+                self.bank.draw(rng, *shape)
             step = start
             while True:
-                crops, labels = self.bank.batch(rng, self.cfg.reid_ids_per_batch, self.cfg.reid_crops_per_id)
+                crops, labels = self.bank.batch(self.bank.draw(rng, *shape))
                 yield step // per_epoch, {"crops": crops, "labels": labels}
                 step += 1
         ds = self.datasets[stage]

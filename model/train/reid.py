@@ -54,20 +54,24 @@ class CropBank:
             raise ValueError("ReID training needs at least two annotated tracks with two boxes each")
         self.net = net
 
-    def batch(self, rng: np.random.Generator, ids: int, per_id: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """P identities x K crops (drawn with replacement when a track has fewer), randomly flipped."""
-        chosen = rng.choice(len(self.identities), min(ids, len(self.identities)), replace=False)
-        crops, labels = [], []
-        for identity in chosen:
+    def draw(self, rng: np.random.Generator, ids: int, per_id: int) -> list[tuple[int, int, bool]]:
+        """A batch's (identity, crop, flipped): P identities x K crops (with replacement when a track has fewer).
+        Drawn apart from the crops, so a resumed run can replay the draws of the steps it has done."""
+        picks = []
+        for identity in rng.choice(len(self.identities), min(ids, len(self.identities)), replace=False):
             pool = self.identities[identity]
             for i in rng.choice(len(pool), per_id, replace=len(pool) < per_id):
-                crop = pool[i][:, ::-1] if rng.random() < 0.5 else pool[i]
-                crops.append(crop)
-                labels.append(int(identity))
+                picks.append((int(identity), int(i), bool(rng.random() < 0.5)))
+        return picks
+
+    def batch(self, picks: list[tuple[int, int, bool]]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The normalised crops of `draw`'s picks, and their identities."""
+        crops = [self.identities[identity][i][:, ::-1] if flip else self.identities[identity][i]
+                 for identity, i, flip in picks]
         x = torch.from_numpy(np.stack(crops).astype(np.float32) / 255.0).permute(0, 3, 1, 2)
         mean = torch.tensor(self.net.mean).view(1, 3, 1, 1)
         std = torch.tensor(self.net.std).view(1, 3, 1, 1)
-        return (x - mean) / std, torch.tensor(labels)
+        return (x - mean) / std, torch.tensor([identity for identity, _, _ in picks])
 
     def steps_per_epoch(self, ids: int) -> int:
         return max(1, len(self.identities) // ids)

@@ -36,7 +36,7 @@ def test_tiny_training_lowers_every_loss(tiny_kitti: tuple[Path, Path], tmp_path
     before_model = P3DTrackModel(net)
     before = _losses(before_model, cfg, batch)
     bank = CropBank([clip], cfg, net)
-    crops, labels = bank.batch(np.random.default_rng(0), 3, 2)
+    crops, labels = bank.batch(bank.draw(np.random.default_rng(0), 3, 2))
     with torch.no_grad():
         triplet_before = float(batch_hard_triplet(before_model.eval().reid(crops), labels, cfg.reid_margin))
 
@@ -114,6 +114,30 @@ def test_resume_continues_where_it_stopped(tiny_kitti: tuple[Path, Path], tmp_pa
     result = train([clip], cfg, tmp_path, resume=True)
     stages = [json.loads(line)["stage"] for line in (tmp_path / "log.jsonl").read_text().splitlines()]
     assert stages == ["det", "det", "3drl", "3drl"] and result.steps == 4
+
+
+class Interrupted(Exception):
+    pass
+
+
+@pytest.mark.parametrize("stop_at", [3, 7], ids=["inside-reid", "inside-det"])
+def test_a_run_interrupted_inside_a_stage_resumes_to_the_uninterrupted_weights(
+        tiny_kitti: tuple[Path, Path], tmp_path: Path, stop_at: int) -> None:
+    """A resumed run must see the batches an uninterrupted one would: same data, same steps, same weights."""
+    root, pseudo = tiny_kitti
+    net = NetConfig.tiny()
+    clip = clip_from_kitti(root, "0000", net.classes, pseudo)
+    cfg = TrainConfig.tiny(stages=("reid", "det"), max_steps=4, checkpoint_every=2)
+    whole = train([clip], cfg, tmp_path / "whole").model.state_dict()
+
+    def die(fraction: float, stage: str) -> None:
+        if round(fraction * 8) == stop_at:  # the step after a checkpoint (every 2 steps of each 4-step stage)
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        train([clip], cfg, tmp_path / "resumed", progress=die)
+    resumed = train([clip], cfg, tmp_path / "resumed", resume=True).model.state_dict()
+    assert [k for k in whole if not torch.equal(whole[k], resumed[k])] == []
 
 
 def test_bad_checkpoints_give_clear_errors(tmp_path: Path) -> None:
