@@ -77,8 +77,10 @@ class SyntheticRecipe:
     # of the det stage, 0.03 gave the full tracker the highest HOTA and MOTA on the validation clips (seeds
     # 700-703, 710-713): 68.1 and 80.5 against 65.0 and 78.4 at 1.0, with 95 ID switches against 83. On the
     # benchmark's 12 held-out clips it gains HOTA +2.3 and MOTA +1.4 over 1.0, with 179 ID switches against
-    # 136 (bench/README.md, "The 3D loss weight" and "An eighth run"). The depth loss (`w_depth` 0.1) starts
-    # with the 3drl stage, so the det stage trains the detector as the baseline network's: on the validation
+    # 136 (bench/README.md, "The 3D loss weight" and "An eighth run"); with no depth loss in the det stage,
+    # 0.01 and 0.003 gave lower HOTA, MOTA and IDF1 on the validation clips ("An eleventh run"). The depth
+    # loss (`w_depth` 0.1) starts with the 3drl stage, so the det stage trains the detector as the baseline
+    # network's: on the validation
     # clips the full tracker gained HOTA +0.73, MOTA +1.05 and IDF1 +1.22 with 86 ID switches against 95, and on
     # the 12 held-out clips MOTA +1.12 with 149 against 179; the centres' AbsRel went from 0.131 to 0.186, still
     # below the paper's labels' on the objects they cover (0.079 against 0.082). Without any depth loss it
