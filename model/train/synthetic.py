@@ -80,11 +80,10 @@ class SyntheticRecipe:
     # 136 (bench/README.md, "The 3D loss weight" and "An eighth run"); with no depth loss in the det stage,
     # 0.01 and 0.003 gave lower HOTA, MOTA and IDF1 on the validation clips ("An eleventh run"). The depth
     # loss (`w_depth` 0.1) starts with the 3drl stage, so the det stage trains the detector as the baseline
-    # network's: on the validation
-    # clips the full tracker gained HOTA +0.73, MOTA +1.05 and IDF1 +1.22 with 86 ID switches against 95, and on
-    # the 12 held-out clips MOTA +1.12 with 149 against 179; the centres' AbsRel went from 0.131 to 0.186, still
-    # below the paper's labels' on the objects they cover (0.079 against 0.082). Without any depth loss it
-    # doubled, 0.256 ("A ninth run", "A tenth run").
+    # network's: on the validation clips the full tracker gained HOTA +0.73, MOTA +1.05 and IDF1 +1.22 with
+    # 86 ID switches against 95, and on the 12 held-out clips MOTA +1.12 with 149 against 179; the centres'
+    # AbsRel went from 0.131 to 0.186, still below the paper's labels' on the objects they cover (0.079
+    # against 0.082). Without any depth loss it doubled, 0.256 ("A ninth run", "A tenth run").
     train: dict[str, Any] = field(default_factory=lambda: {
         "batch_size": 4, "input_size": [192, 640], "lr": 1e-3, "reid_lr": 1e-3, "warmup_iters": 100,
         "resize_range": [1.0, 1.0], "epochs_reid": 3, "epochs_det": 2, "epochs_3drl": 1, "epochs_assoc": 1,
