@@ -127,11 +127,13 @@ def test_a_run_interrupted_inside_a_stage_resumes_to_the_uninterrupted_weights(
     root, pseudo = tiny_kitti
     net = NetConfig.tiny()
     clip = clip_from_kitti(root, "0000", net.classes, pseudo)
-    cfg = TrainConfig.tiny(stages=("reid", "det"), max_steps=4, checkpoint_every=2)
+    per_stage = 4
+    cfg = TrainConfig.tiny(stages=("reid", "det"), max_steps=per_stage, checkpoint_every=2)
     whole = train([clip], cfg, tmp_path / "whole").model.state_dict()
 
     def die(fraction: float, stage: str) -> None:
-        if round(fraction * 8) == stop_at:  # the step after a checkpoint (every 2 steps of each 4-step stage)
+        # stop_at counts steps of the whole run: the step after a checkpoint (one every 2 steps of each stage)
+        if round(fraction * len(cfg.stages) * per_stage) == stop_at:
             raise Interrupted
 
     with pytest.raises(Interrupted):
