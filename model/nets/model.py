@@ -37,8 +37,10 @@ class P3DTrackModel(nn.Module):
         self.backbone = DLASeg(config.levels, config.channels)
         c = self.backbone.out_channels
         self.heads = CenterHeads(c, config.head_conv, config.num_classes)
-        self.rep3d = Rep3D(c, config.rep3d_hidden, config.feat3d_dim) if config.with_3d else None
+        # Built before the optional 3DRL, so that with or without 3D the ReID starts from the same weights
+        # (drawn from the global RNG in this order): the baseline network then differs by the 3D alone.
         self.reid = ReIDNet(config.reid_layers, config.reid_dim)
+        self.rep3d = Rep3D(c, config.rep3d_hidden, config.feat3d_dim) if config.with_3d else None
         dim = config.reid_dim + (config.feat3d_dim if config.with_3d else 0)
         self.association = AssociationHead(dim, config.gnn_hidden, config.gnn_layers, config.match_eps,
                                            config.match_cap)

@@ -29,6 +29,19 @@ def test_full_model_parameter_counts() -> None:
     assert P3DTrackModel(NetConfig.tiny(with_3d=False)).association.gnn is not None  # GNN on appearance alone
 
 
+def test_with_or_without_3d_the_detector_and_reid_start_from_the_same_weights() -> None:
+    """The baseline network is compared with the full one: only the 3D parts may start apart."""
+    networks = []
+    for with_3d in (True, False):
+        torch.manual_seed(0)
+        networks.append(P3DTrackModel(NetConfig.tiny(with_3d=with_3d)).state_dict())
+    full, base = networks
+    shared = [k for k in base if k.startswith(("backbone.", "heads.", "reid."))]
+    assert any(k.startswith("reid.") for k in shared)
+    for key in shared:
+        assert torch.equal(full[key], base[key]), key
+
+
 def test_tiny_forward_shapes() -> None:
     cfg = NetConfig.tiny()
     model = P3DTrackModel(cfg).eval()
