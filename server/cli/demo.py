@@ -9,11 +9,12 @@ import typer
 EXPECTED_QUALITY = (
     "What to expect at this budget (6-13 minutes on 2 CPU cores, the narrow network trained from\n"
     "scratch on 4 clips of 40 frames): on the held-out clip HOTA about 0.35, MOTA about 0.3, IDF1 about\n"
-    "0.5 (measured: 0.35 / 0.34 / 0.51, 11 ID switches) and learned 3D centres at AbsRel about 0.17\n"
-    "(delta<1.25 0.73). The SfM labeller covers about a third of the tracks at this resolution. The\n"
-    "`small` network of `make checkpoint` (about 100 minutes on 2 cores) reaches HOTA 0.67-0.68 on held-out\n"
-    "clips, ahead of the baseline network without 3D in IDF1 (+1.6 to +3.0) with about as many ID\n"
-    "switches or fewer, but not yet in MOTA (about -0.5; the paper's margin is +1.1): see bench/README.md."
+    "0.5 (measured: 0.35-0.39 / 0.34-0.35 / 0.51-0.54, 10-11 ID switches) and learned 3D centres at AbsRel\n"
+    "about 0.17 (delta<1.25 0.73). The SfM labeller covers about a third of the tracks at this resolution.\n"
+    "The `small` network of `make checkpoint` (about 100 minutes on 2 cores) reaches HOTA 0.67-0.68 on\n"
+    "held-out clips. Against the baseline network without 3D it leads on validation clips (MOTA +0.6,\n"
+    "IDF1 +1.9, fewer ID switches; the paper's margins are +1.1 and +1.6), while on held-out clips its\n"
+    "margins change sign with the training seed (two seeds' mean MOTA +0.2, IDF1 0.0): see bench/README.md."
 )
 
 
