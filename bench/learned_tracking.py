@@ -8,6 +8,7 @@ association only; tracker preset `kitti-mono`). Scored with TrackEval's Kitti2DB
 
     .venv/bin/python bench/learned_tracking.py [--checkpoint checkpoints/kitti-like/train/model.pt]
         [--compare NAME=CKPT ...] [--rows baseline +3d ...] [--clips 4] [--frames 100] [--backfill] [--fill-gaps N]
+        [--per-clip]
 
 The rows with the GNN but no 3D ("+gnn", "2d_feature_*") take their association from the network
 the recipe trains without 3D on the same frozen detector and ReID (`train-no3d/model.pt` beside the
@@ -22,6 +23,7 @@ report them, so they bound every row's MOTA) and, per row, the errors left to as
 `--backfill` and `--fill-gaps N` score every row as the `track` job does with `backfill` (each track's
 detections from before it was confirmed reported too) and `fill_gaps` N (holes of up to N frames
 inside a track interpolated), offline; without them the rows score the online tracker's output.
+`--per-clip` also scores each clip alone, to tell which clips a row's ID switches come from.
 
 `--compare` adds the "+3d" row and the depth of other checkpoints on the same clips (Table 4: the
 3D representation learned from other 3D supervision, e.g. `make checkpoint LABELS=truth`). The depth
@@ -72,6 +74,8 @@ def main() -> None:
                         help="report each track's detections from before it was confirmed, as the track job can")
     parser.add_argument("--fill-gaps", type=int, default=0, metavar="N",
                         help="interpolate holes of up to N frames inside each track, as the track job can")
+    parser.add_argument("--per-clip", action="store_true",
+                        help="also score each clip alone (IDSW and IDF1 per clip and row)")
     parser.add_argument("--clips", type=int, default=4)
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--seed", type=int, default=500)
@@ -126,12 +130,14 @@ def main() -> None:
             tracked[row] = [fill_gaps(states, args.fill_gaps) for states in online]
             tracking[row] = score_tracks(clips, tracked[row], model)
             print(f"{label} {row}: HOTA {100 * tracking[row]['HOTA']:.2f}", flush=True)
+        per_clip = {row: {clip.seq.name: score_tracks([clip], [states], model) for clip, states in zip(clips, row_states)}
+                    for row, row_states in tracked.items()} if args.per_clip else {}
         depth = {}
         if model.rep3d is not None:
             depth = depth_scores(clips, tracked["+3d"])
             paper_depth = depth_scores([dataclasses.replace(c, pseudo=p) for c, p in zip(clips, paper_labels)])
             depth.update({f"{k}@paper": paper_depth[k] for k in ("sfm_labels", "network_on_sfm_labelled")})
-        results[label] = {"tracking": tracking, "depth": depth}
+        results[label] = {"tracking": tracking, "depth": depth, "per_clip": per_clip}
     (args.work / "results.json").write_text(json.dumps(results, indent=2))
 
     frames = args.clips * args.frames
@@ -143,13 +149,15 @@ def main() -> None:
     table = [[f"{label} {row}", *(100 * m[k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")), int(m["IDSW"])]
              for label, r in results.items() for row, m in r["tracking"].items()]
     print(tabulate(table, headers=["row", "HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW"], floatfmt=".2f"))
+    if args.per_clip:
+        print_per_clip(results, names)
 
     depth_rows = []
     for label, r in results.items():
         for name, parts in r["depth"].items():
             if label != "P3DTrack" and name.startswith("sfm_labels"):
                 continue
-            for part in ("all", "static", "moving"):
+            for part in ("all", "static", "moving", "untruncated", "truncated"):
                 m = parts.get(part)
                 if m and m["count"]:
                     depth_rows.append([f"{label} {name}", part, m["count"], m["abs_rel"], m["sq_rel"], m["rmse"],
@@ -176,6 +184,17 @@ def main() -> None:
     tracks = d["tracker_on_sfm_labelled"]["all"]["abs_rel"]
     print(f"  (the full tracker's Kalman-filtered centres of the network's: {d['tracker']['all']['abs_rel']:.3f}, "
           f"on the SfM-labelled objects {tracks:.3f})")
+
+
+def print_per_clip(results: dict, names: list[str]) -> None:
+    """IDSW and IDF1 of each clip scored alone, per row: which clips a row's ID switches come from."""
+    from tabulate import tabulate
+
+    columns = [(label, row) for label, r in results.items() for row in r["per_clip"]]
+    table = [[name, *(f"{(m := results[label]['per_clip'][row][name])['IDSW']:.0f} / {100 * m['IDF1']:.1f}"
+                      for label, row in columns)] for name in names]
+    print("\nper clip, IDSW / IDF1 of each clip scored alone")
+    print(tabulate(table, headers=["clip", *(f"{label} {row}" for label, row in columns)]))
 
 
 def print_targets(full: dict, base: dict, baseline: str) -> None:

@@ -3,6 +3,9 @@
 Each result box is paired with the ground-truth box it overlaps most (IoU >= 0.5, Hungarian per
 frame); an object is moving when its ground-truth centre, in the world frame, moves more than
 `moving_threshold` metres over the clip (needs poses; without them everything counts as "all").
+Each object is also counted as "truncated" (any part outside the image, as KITTI labels it) or
+"untruncated": the tracking protocol ignores truncated ground truth, and a truncated box's centre
+says little about where the car is, so their depth is worth seeing apart.
 """
 
 from __future__ import annotations
@@ -46,13 +49,20 @@ def match_to_truth(labels: list[KittiObject], boxes_by_frame: dict[int, np.ndarr
 
 
 def split_metrics(pred: np.ndarray, truth: np.ndarray, moving: np.ndarray | None,
-                  max_depth: float = 75.0) -> dict[str, dict[str, float]]:
-    """Depth metrics for "all" objects and, when motion is known, for "static" and "moving" ones."""
+                  truncated: np.ndarray | None = None, max_depth: float = 75.0) -> dict[str, dict[str, float]]:
+    """Depth metrics for "all" objects and, where the masks are given, for "static" and "moving" ones and
+    for "untruncated" and "truncated" ones."""
     out = {"all": depth_metrics(pred, truth, max_depth)}
-    if moving is not None:
-        out["static"] = depth_metrics(pred[~moving], truth[~moving], max_depth)
-        out["moving"] = depth_metrics(pred[moving], truth[moving], max_depth)
+    for mask, (off, on) in ((moving, ("static", "moving")), (truncated, ("untruncated", "truncated"))):
+        if mask is not None:
+            out[off] = depth_metrics(pred[~mask], truth[~mask], max_depth)
+            out[on] = depth_metrics(pred[mask], truth[mask], max_depth)
     return out
+
+
+def is_truncated(obj: KittiObject) -> bool:
+    """Truncated as KITTI's tracking protocol counts it: any truncation at all (its `max_truncation` is 0)."""
+    return obj.truncated > 0
 
 
 def centred_states(states: list[TrackState]) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
@@ -67,11 +77,13 @@ def centred_states(states: list[TrackState]) -> tuple[dict[int, np.ndarray], dic
 
 def track_depth_metrics(labels: list[KittiObject], states: list[TrackState], poses: np.ndarray | None = None,
                         max_depth: float = 75.0, moving_threshold: float = 1.0) -> dict[str, dict[str, float]]:
-    """Depth metrics of result centres (z, camera frame) for "all", "static" and "moving" objects."""
+    """Depth metrics of result centres (z, camera frame) for "all", "static" / "moving" and "untruncated" /
+    "truncated" objects."""
     boxes, centers = centred_states(states)
     pairs = match_to_truth(labels, boxes)
     moving = moving_objects(labels, poses, moving_threshold) if poses is not None else set()
     pred = np.array([centers[f][r, 2] for f, r, _ in pairs])
     truth = np.array([o.center_3d[2] for _, _, o in pairs])
     is_moving = np.array([o.track_id in moving for _, _, o in pairs], bool) if poses is not None else None
-    return split_metrics(pred, truth, is_moving, max_depth)
+    truncated = np.array([is_truncated(o) for _, _, o in pairs], bool)
+    return split_metrics(pred, truth, is_moving, truncated, max_depth)

@@ -18,7 +18,13 @@ import numpy as np
 
 from model.formats.kitti import KittiSequence, load_sequence
 from model.formats.pseudolabels import read_pseudo_labels
-from model.metrics.track_depth import centred_states, match_to_truth, moving_objects, split_metrics
+from model.metrics.track_depth import (
+    centred_states,
+    is_truncated,
+    match_to_truth,
+    moving_objects,
+    split_metrics,
+)
 from model.track.config import TrackerConfig, make_config
 from model.types import Detections, TrackState
 
@@ -107,18 +113,21 @@ def _undetected(dets: dict[int, Detections], truth: list[np.ndarray]) -> int:
 
 
 def _centre_depths(clip: EvalClip, moving: set[int], boxes: dict[int, np.ndarray], centers: dict[int, np.ndarray]
-                   ) -> list[tuple[float, float, bool, bool]]:
-    """(predicted z, true z, moving, SfM-labelled) of every box matched to a true object."""
-    return [(float(centers[frame][row, 2]), obj.center_3d[2], obj.track_id in moving,
+                   ) -> list[tuple[float, float, bool, bool, bool]]:
+    """(predicted z, true z, moving, truncated, SfM-labelled) of every box matched to a true object."""
+    return [(float(centers[frame][row, 2]), obj.center_3d[2], obj.track_id in moving, is_truncated(obj),
              (frame, obj.track_id) in clip.pseudo) for frame, row, obj in match_to_truth(clip.seq.labels, boxes)]
 
 
-def _depth_of(name: str, rows: list[tuple[float, float, bool, bool]]) -> dict[str, dict[str, dict[str, float]]]:
+def _split(a: np.ndarray) -> dict[str, dict[str, float]]:
+    """split_metrics of rows (predicted z, true z, moving, truncated, ...)."""
+    return split_metrics(a[:, 0], a[:, 1], a[:, 2].astype(bool), a[:, 3].astype(bool))
+
+
+def _depth_of(name: str, rows: list[tuple[float, float, bool, bool, bool]]) -> dict[str, dict[str, dict[str, float]]]:
     """Depth metrics of one source on all its matched objects and on the (frame, track) pairs SfM labelled."""
-    a = np.array(rows, float).reshape(-1, 4)
-    labelled, moving = a[:, 3].astype(bool), a[:, 2].astype(bool)
-    return {name: split_metrics(a[:, 0], a[:, 1], moving),
-            f"{name}_on_sfm_labelled": split_metrics(a[labelled, 0], a[labelled, 1], moving[labelled])}
+    a = np.array(rows, float).reshape(-1, 5)
+    return {name: _split(a), f"{name}_on_sfm_labelled": _split(a[a[:, 4].astype(bool)])}
 
 
 def depth_scores(clips: list[EvalClip], tracked: list[list[TrackState]] | None = None
@@ -126,9 +135,9 @@ def depth_scores(clips: list[EvalClip], tracked: list[list[TrackState]] | None =
     """Depth metrics (all / static / moving) of the network's centres on every detection matched to a true
     object and on the (frame, track) pairs SfM labelled, of the SfM labels, and with `tracked` (the
     tracker's output on the clips) of the tracks' Kalman-filtered centres likewise."""
-    net: list[tuple[float, float, bool, bool]] = []
-    tracks: list[tuple[float, float, bool, bool]] = []
-    sfm: list[tuple[float, float, bool]] = []
+    net: list[tuple[float, float, bool, bool, bool]] = []
+    tracks: list[tuple[float, float, bool, bool, bool]] = []
+    sfm: list[tuple[float, float, bool, bool]] = []
     for index, clip in enumerate(clips):
         seq = clip.seq
         moving = moving_objects(seq.labels, seq.poses) if seq.poses is not None else set()
@@ -138,10 +147,9 @@ def depth_scores(clips: list[EvalClip], tracked: list[list[TrackState]] | None =
         if tracked is not None:
             tracks += _centre_depths(clip, moving, *centred_states(tracked[index]))
         truth = {(o.frame, o.track_id): o for o in seq.labels if o.has_3d}
-        sfm += [(float(xyz[2]), truth[key].center_3d[2], key[1] in moving)
+        sfm += [(float(xyz[2]), truth[key].center_3d[2], key[1] in moving, is_truncated(truth[key]))
                 for key, xyz in clip.pseudo.items() if key in truth]
-    s = np.array(sfm, float).reshape(-1, 3)
-    out = {**_depth_of("network", net), "sfm_labels": split_metrics(s[:, 0], s[:, 1], s[:, 2].astype(bool))}
+    out = {**_depth_of("network", net), "sfm_labels": _split(np.array(sfm, float).reshape(-1, 4))}
     return {**out, **_depth_of("tracker", tracks)} if tracked is not None else out
 
 

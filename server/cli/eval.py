@@ -102,7 +102,7 @@ def register(app: typer.Typer) -> None:
         typer.echo(format_table(scores))
         for name, split in depth.items():
             for part, m in split.items():
-                typer.echo(f"depth {name} {part:7s} n={m['count']:5d}  d1 {m['delta1']:.3f}  AbsRel {m['abs_rel']:.3f}  "
+                typer.echo(f"depth {name} {part:11s} n={m['count']:5d}  d1 {m['delta1']:.3f}  AbsRel {m['abs_rel']:.3f}  "
                            f"SqRel {m['sq_rel']:.3f}  RMSE {m['rmse']:.2f}  RMSElog {m['rmse_log']:.3f}")
         if json_out is not None:
             json_out.write_text(json.dumps(json_safe({"tracking": scores, "depth": depth}), indent=2))

@@ -23,14 +23,16 @@ def clip_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out / "training"
 
 
-def truth_clip(root: Path, depth_scale: float, pseudo_scale: float) -> EvalClip:
-    """Detections that are the true boxes with true centres scaled in depth, and pseudo labels likewise."""
+def truth_clip(root: Path, depth_scale: float, pseudo_scale: float, truncated_scale: float | None = None) -> EvalClip:
+    """Detections that are the true boxes with true centres scaled in depth (those of truncated cars by
+    `truncated_scale` when given), and pseudo labels likewise."""
     seq = load_sequence(root, "0000", require_labels=True)
     by_frame = seq.labels_by_frame()
     dets, pseudo = {}, {}
     for frame in range(seq.num_frames):
         objs = [o for o in by_frame.get(frame, []) if o.type == "Car" and o.has_3d]
-        centers = np.array([o.center_3d for o in objs]).reshape(-1, 3) * depth_scale
+        scales = [truncated_scale if truncated_scale is not None and o.truncated > 0 else depth_scale for o in objs]
+        centers = np.array([np.asarray(o.center_3d) * k for o, k in zip(objs, scales)]).reshape(-1, 3)
         dets[frame] = Detections(np.array([o.bbox for o in objs]).reshape(-1, 4), np.ones(len(objs)),
                                  centers=centers)
         pseudo.update({(frame, o.track_id): np.asarray(o.center_3d) * pseudo_scale for o in objs[::2]})
@@ -46,6 +48,14 @@ def test_depth_scores_compare_network_and_sfm_on_the_same_truth(clip_root: Path)
     assert sfm["count"] == on_labelled["count"]
     biased = depth_scores([truth_clip(clip_root, depth_scale=0.5, pseudo_scale=1.0)])["network"]["all"]
     assert biased["abs_rel"] == pytest.approx(0.5, abs=1e-6) and biased["delta1"] == 0.0
+
+
+def test_depth_scores_split_truncated_cars_from_the_rest(clip_root: Path) -> None:
+    """Truncated cars (as KITTI's protocol counts them: any truncation) are scored apart from the others."""
+    parts = depth_scores([truth_clip(clip_root, depth_scale=1.0, pseudo_scale=1.0, truncated_scale=0.5)])["network"]
+    whole, cut = parts["untruncated"], parts["truncated"]
+    assert whole["count"] > 0 and cut["count"] > 0 and whole["count"] + cut["count"] == parts["all"]["count"]
+    assert whole["abs_rel"] == pytest.approx(0.0, abs=1e-6) and cut["abs_rel"] == pytest.approx(0.5, abs=1e-6)
 
 
 def test_tracking_true_boxes_scores_near_perfect_and_rows_differ_only_in_association(clip_root: Path) -> None:

@@ -88,6 +88,7 @@ def test_runs_api_exports_and_evaluate_job(client: TestClient, make_team, run_jo
     metrics = api_client.get(f"/v1/runs/{run_id}", headers=auth_headers).json()["metrics"]
     assert abs(metrics["depth"]["all"]["abs_rel"] - 0.01) < 1e-6 and metrics["depth"]["all"]["count"] == 6
     assert metrics["depth"]["static"]["count"] + metrics["depth"]["moving"]["count"] == 6
+    assert metrics["depth"]["untruncated"]["count"] + metrics["depth"]["truncated"]["count"] == 6
 
     mot_job = run_job(api_client, auth_headers, "evaluate", {"run_id": run_id, "protocol": "mot"})
     assert mot_job["state"] == "succeeded", mot_job.get("error")

@@ -86,6 +86,7 @@ def test_track_dets_writes_kitti_and_mot(tmp_path: Path):
     depth = report["depth"]["res"]
     assert depth["all"]["count"] == 8 and depth["all"]["abs_rel"] < 1e-3
     assert depth["static"]["count"] == 8 and depth["moving"]["count"] == 0 and depth["moving"]["abs_rel"] is None
+    assert depth["untruncated"]["count"] == 8 and depth["truncated"]["count"] == 0
 
 
 def test_track_dets_reports_bad_input_and_exits_2(tmp_path: Path):
