@@ -23,7 +23,8 @@ report them, so they bound every row's MOTA) and, per row, the errors left to as
 `--backfill` and `--fill-gaps N` score every row as the `track` job does with `backfill` (each track's
 detections from before it was confirmed reported too) and `fill_gaps` N (holes of up to N frames
 inside a track interpolated), offline; without them the rows score the online tracker's output.
-`--per-clip` also scores each clip alone, to tell which clips a row's ID switches come from.
+`--per-clip` also scores each clip alone, to tell which clips a row's ID switches come from, and gives
+the full tracker's margins clip by clip with their standard error: how far the clips alone move them.
 
 `--compare` adds the "+3d" row and the depth of other checkpoints on the same clips (Table 4: the
 3D representation learned from other 3D supervision, e.g. `make checkpoint LABELS=truth`). The depth
@@ -37,6 +38,8 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -195,6 +198,16 @@ def print_per_clip(results: dict, names: list[str]) -> None:
                       for label, row in columns)] for name in names]
     print("\nper clip, IDSW / IDF1 of each clip scored alone")
     print(tabulate(table, headers=["clip", *(f"{label} {row}" for label, row in columns)]))
+    full = results["P3DTrack"]["per_clip"]["+3d"]
+    for label, row in columns:
+        if (label, row) == ("P3DTrack", "+3d"):
+            continue
+        other = results[label]["per_clip"][row]
+        for key in TARGETS:
+            gain = 100 * np.array([full[n][key] - other[n][key] for n in names])
+            spread = gain.std(ddof=1) / np.sqrt(len(gain)) if len(gain) > 1 else float("nan")
+            print(f"  {key} of +3d minus {label} {row}, clip by clip: mean {gain.mean():+.2f} +- {spread:.2f} "
+                  f"(standard error over {len(gain)} clips), ahead on {(gain > 0).sum()}, behind on {(gain < 0).sum()}")
 
 
 def print_targets(full: dict, base: dict, baseline: str) -> None:
