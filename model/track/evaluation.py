@@ -132,9 +132,9 @@ def _depth_of(name: str, rows: list[tuple[float, float, bool, bool, bool]]) -> d
 
 def depth_scores(clips: list[EvalClip], tracked: list[list[TrackState]] | None = None
                  ) -> dict[str, dict[str, dict[str, float]]]:
-    """Depth metrics (all / static / moving) of the network's centres on every detection matched to a true
-    object and on the (frame, track) pairs SfM labelled, of the SfM labels, and with `tracked` (the
-    tracker's output on the clips) of the tracks' Kalman-filtered centres likewise."""
+    """Depth metrics (all / static / moving / untruncated / truncated) of the network's centres on every
+    detection matched to a true object and on the (frame, track) pairs SfM labelled, of the SfM labels,
+    and with `tracked` (the tracker's output on the clips) of the tracks' Kalman-filtered centres likewise."""
     net: list[tuple[float, float, bool, bool, bool]] = []
     tracks: list[tuple[float, float, bool, bool, bool]] = []
     sfm: list[tuple[float, float, bool, bool]] = []
