@@ -32,6 +32,7 @@ if TYPE_CHECKING:
     from model.nets.model import P3DTrackModel
 
 TRACKING_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW", "FP", "FN")
+DepthRow = tuple[float, float, bool, bool, bool]  # predicted z, true z, moving, truncated, SfM-labelled
 
 
 @dataclass
@@ -113,7 +114,7 @@ def _undetected(dets: dict[int, Detections], truth: list[np.ndarray]) -> int:
 
 
 def _centre_depths(clip: EvalClip, moving: set[int], boxes: dict[int, np.ndarray], centers: dict[int, np.ndarray]
-                   ) -> list[tuple[float, float, bool, bool, bool]]:
+                   ) -> list[DepthRow]:
     """(predicted z, true z, moving, truncated, SfM-labelled) of every box matched to a true object."""
     return [(float(centers[frame][row, 2]), obj.center_3d[2], obj.track_id in moving, is_truncated(obj),
              (frame, obj.track_id) in clip.pseudo) for frame, row, obj in match_to_truth(clip.seq.labels, boxes)]
@@ -124,7 +125,7 @@ def _split(a: np.ndarray) -> dict[str, dict[str, float]]:
     return split_metrics(a[:, 0], a[:, 1], a[:, 2].astype(bool), a[:, 3].astype(bool))
 
 
-def _depth_of(name: str, rows: list[tuple[float, float, bool, bool, bool]]) -> dict[str, dict[str, dict[str, float]]]:
+def _depth_of(name: str, rows: list[DepthRow]) -> dict[str, dict[str, dict[str, float]]]:
     """Depth metrics of one source on all its matched objects and on the (frame, track) pairs SfM labelled."""
     a = np.array(rows, float).reshape(-1, 5)
     return {name: _split(a), f"{name}_on_sfm_labelled": _split(a[a[:, 4].astype(bool)])}
@@ -135,8 +136,8 @@ def depth_scores(clips: list[EvalClip], tracked: list[list[TrackState]] | None =
     """Depth metrics (all / static / moving / untruncated / truncated) of the network's centres on every
     detection matched to a true object and on the (frame, track) pairs SfM labelled, of the SfM labels,
     and with `tracked` (the tracker's output on the clips) of the tracks' Kalman-filtered centres likewise."""
-    net: list[tuple[float, float, bool, bool, bool]] = []
-    tracks: list[tuple[float, float, bool, bool, bool]] = []
+    net: list[DepthRow] = []
+    tracks: list[DepthRow] = []
     sfm: list[tuple[float, float, bool, bool]] = []
     for index, clip in enumerate(clips):
         seq = clip.seq
