@@ -58,10 +58,12 @@ def one_frame(model: P3DTrackModel, image: torch.Tensor, boxes: torch.Tensor, pr
     t0 = time.perf_counter()
     out = model(image)
     model.decode(out, model.config.score_threshold)
-    index = torch.randint(0, out["feat"].shape[2] * out["feat"].shape[3], (1, objects), device=device)
+    width = out["feat"].shape[3]
+    index = torch.randint(0, out["feat"].shape[2] * width, (1, objects), device=device)
     feat3d = None
     if model.rep3d is not None:
-        centers, _ = model.centers_at(out, index)
+        points = torch.stack([index % width, index // width], -1).float() * model.config.stride
+        centers, _ = model.centers_at(out, index, points, *model.image_geometry(None, image.shape[3], image.shape[2]))
         feat3d = model.rep3d.encode(centers[0])
     sync(device)
     t1 = time.perf_counter()

@@ -462,7 +462,8 @@ class StreamSession:
             pose = None if msg.pose is None else np.asarray(msg.pose, np.float64).reshape(4, 4)
             return header.frame, header.timestamp, dets, pose
         image = decode_image(body, header.frame, self.meta.intrinsics)
-        return header.frame, header.timestamp, self.detector(image), header.pose
+        K = None if self.meta.intrinsics is None else self.meta.intrinsics.K
+        return header.frame, header.timestamp, self.detector(image, K=K), header.pose
 
     def step(self, entry: bytes) -> tuple[bytes, dict[str, bytes | int] | None, bytes | None]:
         """One queued frame: the result entry, the snapshot after it, and the body a saved run keeps."""

@@ -19,7 +19,7 @@ from model.nets.config import NetConfig
 from model.nets.model import P3DTrackModel
 
 FORMAT = "p3dtrack-checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the 3DRL takes the camera (version 1's 3D head read no intrinsics)
 # torch.load on a file that is not a checkpoint raises whatever its unpickler hits first (KeyError for text,
 # UnpicklingError, RuntimeError for a broken zip, EOFError, ...): every one means "not a checkpoint".
 UNREADABLE = (RuntimeError, EOFError, OSError, ValueError, KeyError, IndexError, TypeError, AttributeError,
@@ -58,7 +58,7 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
                           "for CenterNet/FairMOT weights use load_backbone_weights", field="format")
     if payload.get("version") != FORMAT_VERSION:
         raise FormatError(path, f"checkpoint format version {payload.get('version')!r}, this code reads "
-                          f"{FORMAT_VERSION}", field="version")
+                          f"{FORMAT_VERSION}: train it again with this version", field="version")
     for key in ("net_config", "model", "step"):
         if key not in payload:
             raise FormatError(path, "checkpoint lacks this entry", field=key)

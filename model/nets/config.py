@@ -25,6 +25,9 @@ class NetConfig:
     score_threshold: float = 0.3
     max_detections: int = 100
     nms_iou: float = 0.7
+    # The camera assumed for an image without intrinsics: focal length over image width (KITTI's 721.5 / 1242);
+    # training sets it to its clips' median, so an uncalibrated image gets the 3D scale the network learnt.
+    focal_ratio: float = 0.581
     mean: tuple[float, float, float] = (0.408, 0.447, 0.470)
     std: tuple[float, float, float] = (0.289, 0.274, 0.278)
 

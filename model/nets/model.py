@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -60,13 +62,34 @@ class P3DTrackModel(nn.Module):
         out["feat"] = feat
         return out
 
-    def centers_at(self, out: dict[str, torch.Tensor], index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """3DRL at flat feature-map indices (B,K) of the forward's output -> centres (B,K,3), log sigma^2 (B,K)."""
+    def centers_at(self, out: dict[str, torch.Tensor], index: torch.Tensor, points: torch.Tensor,
+                   camera: torch.Tensor, extent: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """3DRL at flat feature-map indices (B,K) of the forward's output, whose 2D centres are `points` (B,K,2);
+        camera (B,4) = fx, fy, cx, cy and the image's extent (B,4) = x0, y0, x1, y1 on the input, all in input
+        pixels -> centres (B,K,3) in the camera frame, log sigma^2 (B,K)."""
         assert self.rep3d is not None
         feat = out["feat"]
-        h, w = feat.shape[2:]
-        uv = torch.stack([(index % w).to(feat.dtype) / w, (index // w).to(feat.dtype) / h], -1)
-        return self.rep3d(gather(feat, index), uv, gather(out["ltrb"], index).to(feat.dtype))
+        camera, extent, points = camera[:, None].float(), extent[:, None].float(), points.float()
+        focal = camera[..., :2]
+        ray = (points - camera[..., 2:]) / focal
+        position = (points - extent[..., :2]) / (extent[..., 2:] - extent[..., :2])
+        log_extent = gather(out["ltrb"], index).float() + math.log(self.config.stride) - focal.log().repeat(1, 1, 2)
+        return self.rep3d(gather(feat, index), *(x.to(feat.dtype) for x in (ray, position, log_extent)))
+
+    def image_geometry(self, K: np.ndarray | None, width: int, height: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """`centers_at`'s camera and extent (1,4) of a (width x height) image on the input: the camera from its
+        intrinsics K (3x3), or without them the camera the network was trained with (its focal length over
+        the image width) looking through the image's centre."""
+        if K is None:
+            focal = self.config.focal_ratio * width
+            camera = [focal, focal, width / 2, height / 2]
+        else:
+            K = np.asarray(K, np.float64)
+            if K.shape != (3, 3) or not (K[0, 0] > 0 and K[1, 1] > 0):
+                raise ValueError(f"intrinsics K must be a 3x3 matrix with positive focal lengths, got {K.tolist()}")
+            camera = [K[0, 0], K[1, 1], K[0, 2], K[1, 2]]
+        return (torch.tensor([camera], dtype=torch.float32, device=self.device),
+                torch.tensor([[0.0, 0.0, width, height]], device=self.device))
 
     def normalise(self, images: torch.Tensor) -> torch.Tensor:
         """uint8-range (B,3,H,W) -> normalised float."""
@@ -106,15 +129,17 @@ class P3DTrackModel(nn.Module):
                               cfg.nms_iou)
             sel = keep_idx[nms]
             results.append({"boxes": boxes[i, sel], "scores": scores[i, sel], "classes": classes[i, sel],
-                            "index": index[i, sel]})
+                            "index": index[i, sel], "points": points[i, sel]})
         return results
 
     @torch.no_grad()
-    def detect(self, image: np.ndarray, threshold: float | None = None) -> Detections:
-        """One (H,W,3) uint8 RGB image -> detections with 3D centres, appearance and 3D features."""
+    def detect(self, image: np.ndarray, threshold: float | None = None, K: np.ndarray | None = None) -> Detections:
+        """One (H,W,3) uint8 RGB image, with its camera's intrinsics K (3x3) when known -> detections with 3D
+        centres (in that camera's frame), appearance and 3D features."""
         if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
             raise ValueError(f"detect expects an (H, W, 3) uint8 RGB image, got {image.dtype} {image.shape}")
         height, width = image.shape[:2]
+        camera, extent = self.image_geometry(K, width, height)
         was_training = self.training
         self.eval()
         x = self.normalise(torch.from_numpy(np.ascontiguousarray(image)).to(self.device).permute(2, 0, 1)[None])
@@ -126,7 +151,7 @@ class P3DTrackModel(nn.Module):
         boxes[:, 1::2] = boxes[:, 1::2].clamp(0, height)
         centers = feat3d = error = None
         if self.rep3d is not None:
-            c, logvar = self.centers_at(out, det["index"][None])
+            c, logvar = self.centers_at(out, det["index"][None], det["points"][None], camera, extent)
             centers = c[0].cpu().numpy()
             feat3d = self.rep3d.encode(c[0]).cpu().numpy()
             error = logvar[0].exp().cpu().numpy()  # the uncertain-L1 loss makes sigma^2 the expected L1 error

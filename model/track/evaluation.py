@@ -53,7 +53,7 @@ def load_eval_clips(sources: list[tuple[Path, str, Path | None]], model: P3DTrac
         dets = {}
         for frame, path in enumerate(seq.image_paths):
             image = cv2.cvtColor(cv2.imread(str(path), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-            dets[frame] = model.detect(image, threshold)
+            dets[frame] = model.detect(image, threshold, seq.K)
         labels = read_pseudo_labels(pseudo, seq.num_frames) if pseudo is not None and pseudo.is_file() else {}
         clips.append(EvalClip(seq, dets, labels))
     return clips

@@ -148,6 +148,11 @@ def frame_targets(clip: TrainClip, frame: int, aug: Augment, cfg: TrainConfig,
             t["c3d_mask"][n] = True
         n += 1
     out = {key: torch.from_numpy(v) for key, v in t.items()}
+    # where the 3DRL's geometry comes from: the camera of the canvas (K scaled and shifted with the image; a
+    # flip keeps K, as the flipped 3D targets above project through it) and the image's extent on it
+    out["camera"] = torch.tensor([clip.K[0, 0] * aug.scale, clip.K[1, 1] * aug.scale, cx * aug.scale + ox,
+                                  clip.K[1, 2] * aug.scale + oy], dtype=torch.float32)
+    out["extent"] = torch.tensor([ox, oy, ox + w, oy + h], dtype=torch.float32)
     out["image"] = torch.from_numpy(canvas).permute(2, 0, 1).contiguous()
     out["hm"] = torch.from_numpy(heat)
     return out

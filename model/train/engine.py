@@ -12,7 +12,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -274,6 +274,11 @@ class Trainer:
         return {"total": batch_hard_triplet(embeddings, batch["labels"].to(self.rt.device), self.cfg.reid_margin)}
 
 
+def training_focal_ratio(clips: list[TrainClip]) -> float:
+    """The clips' median focal length over image width: the camera an uncalibrated image is assumed to have."""
+    return float(np.median([clip.K[0, 0] / clip.image_size[0] for clip in clips]))
+
+
 def train(clips: list[TrainClip], cfg: TrainConfig, out_dir: str | Path, *, net_config: NetConfig | None = None,
           init_weights: str | Path | None = None, resume: bool = False,
           progress: Progress | None = None, on_checkpoint: Callable[[Path], None] | None = None) -> TrainResult:
@@ -293,7 +298,7 @@ def train(clips: list[TrainClip], cfg: TrainConfig, out_dir: str | Path, *, net_
         model = P3DTrackModel(net)
         load_state(out_dir / "checkpoint.pt", model, resume_state["model"])
     else:
-        model = init_model(net, init_weights)
+        model = init_model(replace(net, focal_ratio=training_focal_ratio(clips)), init_weights)
     model = model.to(rt.device)
     if rt.world > 1 and rt.device.type == "cuda":  # SyncBatchNorm has no CPU kernels; gloo runs keep local BN
         model = nn.SyncBatchNorm.convert_sync_batchnorm(model)

@@ -28,6 +28,12 @@ def uncertain_l1(pred: torch.Tensor, target: torch.Tensor, logvar: torch.Tensor,
     return (loss * mask).sum() / mask.sum().clamp(min=1)
 
 
+def object_points(batch: dict[str, torch.Tensor], width: int, stride: int) -> torch.Tensor:
+    """The objects' true 2D centres (B,K,2) in input pixels: their cells plus the offset targets."""
+    ind = batch["ind"]
+    return (torch.stack([ind % width, ind // width], -1).float() + batch["offset"]) * stride
+
+
 def matching_targets(track_t: torch.Tensor, track_d: torch.Tensor, mask_t: torch.Tensor,
                      mask_d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     valid = mask_t[:, :, None] & mask_d[:, None, :]
@@ -52,8 +58,7 @@ class P3DTrackLoss(nn.Module):
         ind, mask = batch["ind"], batch["mask"].float()
         parts: dict[str, torch.Tensor] = {"heatmap": focal_loss(out["hm"], batch["hm"])}
         nobj = mask.sum().clamp(min=1)
-        points = (torch.stack([ind % out["hm"].shape[3], ind // out["hm"].shape[3]], -1).float()
-                  + batch["offset"]) * stride
+        points = object_points(batch, out["hm"].shape[3], stride)
         pred_boxes = ltrb_to_boxes(points, gather(out["ltrb"], ind).float(), stride)
         giou = generalized_box_iou_loss(pred_boxes.reshape(-1, 4), batch["boxes"].reshape(-1, 4), reduction="none")
         parts["box"] = (giou.reshape(mask.shape) * mask).sum() / nobj
@@ -65,7 +70,7 @@ class P3DTrackLoss(nn.Module):
                    "depth": cfg.w_depth if stage in cfg.depth_stages else 0.0}
         centers = None
         if stage in ("3drl", "assoc") and model.rep3d is not None:
-            centers, logvar = model.centers_at(out, ind)
+            centers, logvar = model.centers_at(out, ind, points, batch["camera"], batch["extent"])
             parts["3d"] = uncertain_l1(centers, batch["c3d"], logvar, c3d_mask)
             weights["3d"] = cfg.w_3d
         if stage == "assoc":
@@ -80,7 +85,9 @@ class P3DTrackLoss(nn.Module):
         centers = None
         if self.model.rep3d is not None:
             with torch.no_grad():
-                centers = self.model.centers_at(self.model(batch["image"]), batch["ind"])[0]
+                out = self.model(batch["image"])
+                points = object_points(batch, out["hm"].shape[3], self.model.config.stride)
+                centers = self.model.centers_at(out, batch["ind"], points, batch["camera"], batch["extent"])[0]
         assoc, f1 = self.association_loss(batch, centers)
         return {"assoc": assoc, "match_f1": f1, "total": self.cfg.w_assoc * assoc}
 

@@ -110,6 +110,11 @@ class Intrinsics(BaseModel):
     width: int = Field(gt=0, le=16384)
     height: int = Field(gt=0, le=16384)
 
+    @property
+    def K(self) -> np.ndarray:
+        """The 3x3 camera matrix (the detector places its 3D centres through it)."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
 
 class StartMessage(BaseModel):
     """The first message after authentication. `model_version` null selects bring-your-own detections."""

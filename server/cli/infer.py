@@ -11,8 +11,9 @@ import typer
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 
 
-def frames(source: Path, seq: str | None) -> Iterator[tuple[str, object]]:
-    """(name, RGB uint8 image) per frame of a KITTI sequence, an image folder or a video file."""
+def frames(source: Path, seq: str | None) -> Iterator[tuple[str, object, object]]:
+    """(name, RGB uint8 image, intrinsics K or None) per frame of a KITTI sequence (its calib gives K), an
+    image folder or a video file."""
     import cv2
 
     from model.formats.errors import FormatError
@@ -27,12 +28,14 @@ def frames(source: Path, seq: str | None) -> Iterator[tuple[str, object]]:
             ok, bgr = capture.read()
             if not ok:
                 break
-            yield f"{index:06d}", cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            yield f"{index:06d}", cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), None
             index += 1
         capture.release()
         return
+    K = None
     if seq is not None:
-        paths = load_sequence(source, seq, require_images=True).image_paths
+        sequence = load_sequence(source, seq, require_images=True)
+        paths, K = sequence.image_paths, sequence.K
     else:
         paths = sorted(p for p in source.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
         if not paths:
@@ -42,7 +45,7 @@ def frames(source: Path, seq: str | None) -> Iterator[tuple[str, object]]:
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if bgr is None:
             raise FormatError(path, "cannot be decoded as an image")
-        yield path.stem, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        yield path.stem, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), K
 
 
 def register(app: typer.Typer) -> None:
@@ -56,7 +59,8 @@ def register(app: typer.Typer) -> None:
         features: bool = typer.Option(False, help="also write the 512-d appearance and 3D features"),
         device: str = typer.Option("cpu", help="cpu, cuda, cuda:1, ..."),
     ) -> None:
-        """Run the detector, 3DRL and ReID frame by frame."""
+        """Run the detector, 3DRL and ReID frame by frame (3D centres through a KITTI folder's calib; an image
+        folder or video is assumed to have the training camera's field of view)."""
         from model.formats.errors import FormatError
         from model.nets import load_model
 
@@ -66,8 +70,8 @@ def register(app: typer.Typer) -> None:
             out.parent.mkdir(parents=True, exist_ok=True)
             count = 0
             with out.open("w") as f:
-                for name, image in frames(source, seq):
-                    dets = model.detect(image, threshold)
+                for name, image, K in frames(source, seq):
+                    dets = model.detect(image, threshold, K)
                     record: dict[str, object] = {
                         "frame": count, "name": name, "boxes": dets.boxes.astype(float).round(2).tolist(),
                         "scores": dets.scores.astype(float).round(4).tolist(), "classes": [classes[c] for c in dets.classes],

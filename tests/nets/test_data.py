@@ -39,16 +39,17 @@ def test_flip_and_resize_keep_targets_consistent(tiny_kitti: tuple[Path, Path]) 
     flipped = frame_targets(clip, 1, Augment(1.0, True, (0, 0)), cfg, net)
     width = clip.image_size[0]
     np.testing.assert_allclose(flipped["boxes"][:3, 0].numpy(), width - 1 - plain["boxes"][:3, 2].numpy(), atol=1e-4)
-    k = clip.K
-    for t in (plain, flipped):  # each 3D target projects onto its box centre, flipped or not
-        for i in np.flatnonzero(t["c3d_mask"].numpy()):
-            x, _, z = t["c3d"][i].numpy()
-            u = k[0, 0] * x / z + k[0, 2]
-            box = t["boxes"][i].numpy()
-            assert abs(u - (box[0] + box[2]) / 2) < 0.05
     scaled = frame_targets(clip, 1, Augment(1.25, False, (10, 4)), cfg, net)
     np.testing.assert_allclose(scaled["boxes"][:3].numpy(), plain["boxes"][:3].numpy() * 1.25 + [10, 4, 10, 4],
                                atol=1e-3)
+    for t in (plain, flipped, scaled):  # each 3D target projects through the canvas camera onto its box centre
+        fx, _, cx, _ = t["camera"].numpy()
+        for i in np.flatnonzero(t["c3d_mask"].numpy()):
+            x, _, z = t["c3d"][i].numpy()
+            box = t["boxes"][i].numpy()
+            assert abs(fx * x / z + cx - (box[0] + box[2]) / 2) < 0.05
+    np.testing.assert_allclose(scaled["extent"].numpy(), [10, 4, 10 + round(width * 1.25),
+                                                          4 + round(clip.image_size[1] * 1.25)])
     assert float(scaled["image"][:, :4].abs().sum()) == 0.0  # zero padding above the shifted image
     hm = scaled["hm"].numpy()
     for i in range(3):

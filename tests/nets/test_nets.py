@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -51,8 +52,41 @@ def test_tiny_forward_shapes() -> None:
     assert out["ltrb"].shape == (2, 4, 16, 48) and out["offset"].shape == (2, 2, 16, 48)
     assert out["depth"].shape == out["depth_logvar"].shape == (2, 1, 16, 48)
     assert out["feat"].shape == (2, cfg.channels[2], 16, 48)
-    centers, logvar = model.centers_at(out, torch.tensor([[0, 5, 700]] * 2))
+    index = torch.tensor([[0, 5, 700]] * 2)
+    points = torch.rand(2, 3, 2) * torch.tensor([192.0, 64.0])
+    camera, extent = model.image_geometry(None, 192, 64)
+    centers, logvar = model.centers_at(out, index, points, camera.expand(2, 4), extent.expand(2, 4))
     assert centers.shape == (2, 3, 3) and logvar.shape == (2, 3)
+
+
+def test_3drl_centres_lie_on_the_camera_ray_and_ignore_the_image_scale() -> None:
+    """Untrained (the MLP's last layer is zero), a centre is on the ray of its 2D centre, at the depth where a
+    1.5 m tall object spans its box; resized (camera, points and boxes scaled, the image shifted on the
+    canvas), a trained one's centres stay where they are, as the training's random resize needs."""
+    torch.manual_seed(0)
+    model = P3DTrackModel(NetConfig.tiny()).eval()
+    with torch.no_grad():
+        out = model(torch.randn(1, 3, 64, 192))
+    index = torch.tensor([[0, 5, 700]])
+    points = torch.tensor([[[10.0, 20.0], [50.5, 3.0], [150.0, 60.0]]])
+    camera, extent = torch.tensor([[180.0, 170.0, 96.0, 30.0]]), torch.tensor([[0.0, 0.0, 192.0, 64.0]])
+    with torch.no_grad():
+        c = model.centers_at(out, index, points, camera, extent)[0][0].numpy()
+    np.testing.assert_allclose(np.stack([180 * c[:, 0] / c[:, 2] + 96, 170 * c[:, 1] / c[:, 2] + 30], 1),
+                               points[0].numpy(), atol=1e-3)
+    ltrb = out["ltrb"].reshape(4, -1)[:, index[0]].exp().numpy() * NetConfig.stride
+    np.testing.assert_allclose(c[:, 2], 170 * 1.5 / (ltrb[1] + ltrb[3]), rtol=1e-4)
+
+    torch.nn.init.normal_(model.rep3d.mlp[-1].weight, std=0.1)
+    scale, shift = 1.5, torch.tensor([7.0, 3.0])
+    with torch.no_grad():
+        before = model.centers_at(out, index, points, camera, extent)
+        after = model.centers_at({**out, "ltrb": out["ltrb"] + np.log(scale)}, index, points * scale + shift,
+                                 camera * scale + torch.cat([torch.zeros(2), shift]),
+                                 extent * scale + shift.repeat(2))
+    np.testing.assert_allclose(after[0].numpy(), before[0].numpy(), rtol=1e-4)
+    np.testing.assert_allclose(after[1].numpy(), before[1].numpy(), rtol=1e-4, atol=1e-5)
+    assert not np.allclose(before[0].numpy(), c, rtol=1e-2)  # the randomised layer moved the centres
 
 
 def test_detect_returns_detections_with_3d_and_features() -> None:
@@ -67,6 +101,14 @@ def test_detect_returns_detections_with_3d_and_features() -> None:
     np.testing.assert_allclose(np.linalg.norm(dets.embeddings, axis=1), 1.0, rtol=1e-5)
     np.testing.assert_allclose(encode_3d(model, dets.centers), dets.feat3d, rtol=1e-5, atol=1e-6)
     assert model.training  # detect restores the mode it found
+    K = np.array([[100.0, 0.0, 50.0], [0.0, 100.0, 25.0], [0.0, 0.0, 1.0]])
+    long_focus = K.copy()
+    long_focus[[0, 1], [0, 1]] *= 2
+    near, far = model.detect(image, K=K), model.detect(image, K=long_focus)
+    np.testing.assert_allclose(far.centers[:, 2], 2 * near.centers[:, 2], rtol=1e-4)  # twice the focal length
+    np.testing.assert_allclose(far.centers[:, :2], near.centers[:, :2], rtol=1e-3, atol=1e-4)
+    with pytest.raises(ValueError, match="intrinsics K"):
+        model.detect(image, K=np.eye(2))
 
 
 def test_association_scores_shapes_and_cap() -> None:

@@ -51,6 +51,7 @@ def test_tiny_training_lowers_every_loss(tiny_kitti: tuple[Path, Path], tmp_path
     assert [r["stage"] for r in records] == ["reid"] * 5 + ["det"] * 5 + ["3drl"] * 5 + ["assoc"] * 5
     assert {"heatmap", "box", "offset", "depth", "3d", "assoc", "lr", "grad_norm"} <= set(records[-1])
     assert set(result.metrics) == {"reid", "det", "3drl", "assoc"} and result.steps == 20
+    assert result.model.config.focal_ratio == pytest.approx(clip.K[0, 0] / clip.image_size[0])  # its camera
 
 
 def test_objects_without_pseudo_label_get_no_3d_loss(tiny_kitti: tuple[Path, Path]) -> None:
@@ -159,7 +160,11 @@ def test_bad_checkpoints_give_clear_errors(tmp_path: Path) -> None:
     torch.save(payload, tmp_path / "future.pt")
     with pytest.raises(FormatError, match="version 99"):
         load_model(tmp_path / "future.pt")
-    payload["version"] = 1
+    payload["version"] = 1  # the 3DRL before it took the camera
+    torch.save(payload, tmp_path / "old.pt")
+    with pytest.raises(FormatError, match="version 1, this code reads 2"):
+        load_model(tmp_path / "old.pt")
+    payload["version"] = 2
     payload["model"]["heads.hm.4.weight"] = torch.zeros(9, 16, 1, 1)
     del payload["model"]["heads.hm.4.bias"]
     torch.save(payload, tmp_path / "mismatch.pt")

@@ -69,7 +69,7 @@ def run(ctx: JobContext, params: Params) -> dict:
     states, tentative, seconds = [], [], 0.0
     for frame, path in enumerate(seq.image_paths):
         image = cv2.cvtColor(cv2.imread(str(path), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-        dets = model.detect(image)
+        dets = model.detect(image, K=seq.K)
         pose = None if seq.poses is None else seq.poses[frame]
         start = thread_time()
         states += tracker.update(dets, pose)
