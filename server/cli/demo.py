@@ -8,13 +8,14 @@ import typer
 
 EXPECTED_QUALITY = (
     "What to expect at this budget (6-13 minutes on 2 CPU cores, the narrow network trained from\n"
-    "scratch on 4 clips of 40 frames): on the held-out clip HOTA about 0.35, MOTA about 0.3, IDF1 about\n"
-    "0.5 (measured: 0.35-0.39 / 0.34-0.35 / 0.51-0.54, 10-11 ID switches) and learned 3D centres at AbsRel\n"
-    "about 0.17 (delta<1.25 0.73). The SfM labeller covers about a third of the tracks at this resolution.\n"
-    "The `small` network of `make checkpoint` (about 100 minutes on 2 cores) reaches HOTA 0.67-0.68 on\n"
-    "held-out clips. Against the baseline network without 3D it leads on validation clips (MOTA +0.6,\n"
-    "IDF1 +1.9, fewer ID switches; the paper's margins are +1.1 and +1.6), while on held-out clips its\n"
-    "margins change sign with the training seed (two seeds' mean MOTA +0.2, IDF1 0.0): see bench/README.md."
+    "scratch on 4 clips of 40 frames): on the held-out clip HOTA about 0.35-0.4, MOTA about 0.3-0.4,\n"
+    "IDF1 about 0.5 (measured over seven runs: 0.35-0.39 / 0.32-0.42 / 0.50-0.54, 9-14 ID switches) and 3D\n"
+    "centres at AbsRel about 0.15-0.17 (delta<1.25 0.70-0.73). The SfM labeller covers about a third of\n"
+    "the tracks at this resolution. The `small` network of `make checkpoint` (about 100 minutes on 2\n"
+    "cores) reaches HOTA 0.67-0.69 on held-out clips. Its 3D association gains IDF1 over the same\n"
+    "detections linked without 3D at both training seeds measured (+1.0 held out, +1.8 on validation\n"
+    "clips; the paper: +1.6) with fewer ID switches, but little MOTA (+0.3; the paper: +1.1); against\n"
+    "the baseline network trained without 3D, MOTA is level and IDF1 +0.9 held out: see bench/README.md."
 )
 
 
