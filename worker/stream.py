@@ -442,6 +442,7 @@ class StreamSession:
         config = make_config(meta.preset, **meta.options)
         self.tracker = Tracker(config, LearnedScorer(model) if model is not None and config.use_gnn else None)
         self.detector = None if model is None else model.detect
+        self.K = None if meta.intrinsics is None else meta.intrinsics.K  # where the detector's 3D centres go
         self.last_frame, self.frames, flushed = -1, 0, -1
         if snapshot:
             vars(self.tracker).update(pickle.loads(snapshot[b"state"]))
@@ -462,8 +463,7 @@ class StreamSession:
             pose = None if msg.pose is None else np.asarray(msg.pose, np.float64).reshape(4, 4)
             return header.frame, header.timestamp, dets, pose
         image = decode_image(body, header.frame, self.meta.intrinsics)
-        K = None if self.meta.intrinsics is None else self.meta.intrinsics.K
-        return header.frame, header.timestamp, self.detector(image, K=K), header.pose
+        return header.frame, header.timestamp, self.detector(image, K=self.K), header.pose
 
     def step(self, entry: bytes) -> tuple[bytes, dict[str, bytes | int] | None, bytes | None]:
         """One queued frame: the result entry, the snapshot after it, and the body a saved run keeps."""
