@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from model.nets import NetConfig, P3DTrackModel
 from model.nets.association import object_features
 from model.nets.matching import linear_assignment, qp_match, qp_matrices
+from model.nets.model import cell_points
 from model.train.config import TrainConfig
 from model.train.losses import P3DTrackLoss
 
@@ -62,7 +63,7 @@ def one_frame(model: P3DTrackModel, image: torch.Tensor, boxes: torch.Tensor, pr
     index = torch.randint(0, out["feat"].shape[2] * width, (1, objects), device=device)
     feat3d = None
     if model.rep3d is not None:
-        points = torch.stack([index % width, index // width], -1).float() * model.config.stride
+        points = cell_points(index, width) * model.config.stride
         centers, _ = model.centers_at(out, index, points, *model.image_geometry(None, image.shape[3], image.shape[2]))
         feat3d = model.rep3d.encode(centers[0])
     sync(device)

@@ -26,6 +26,11 @@ def gather(maps: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     return torch.gather(flat, 2, index[:, None, :].expand(b, c, index.shape[1])).transpose(1, 2)
 
 
+def cell_points(index: torch.Tensor, width: int) -> torch.Tensor:
+    """(column, row) (..., 2) as floats of flat indices into a feature map `width` cells wide."""
+    return torch.stack([index % width, index // width], -1).float()
+
+
 def ltrb_to_boxes(points: torch.Tensor, log_ltrb: torch.Tensor, stride: int) -> torch.Tensor:
     """Boxes (..., 4) in input pixels from centre points (..., 2) in pixels and log distances in cells."""
     d = log_ltrb.clamp(max=8.0).exp() * stride
@@ -118,8 +123,7 @@ class P3DTrackModel(nn.Module):
         scores, flat = peaks.reshape(b, -1).topk(k)
         classes, index = flat // (h * w), flat % (h * w)
         offset = gather(out["offset"], index)
-        points = torch.stack([(index % w).float(), (index // w).float()], -1)
-        points = (points + offset) * cfg.stride
+        points = (cell_points(index, w) + offset) * cfg.stride
         boxes = ltrb_to_boxes(points, gather(out["ltrb"], index), cfg.stride)
         results = []
         for i in range(b):

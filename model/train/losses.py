@@ -7,7 +7,7 @@ from torch import nn
 from torchvision.ops import generalized_box_iou_loss
 
 from model.nets.association import object_features
-from model.nets.model import P3DTrackModel, gather, ltrb_to_boxes
+from model.nets.model import P3DTrackModel, cell_points, gather, ltrb_to_boxes
 from model.train.config import TrainConfig
 
 
@@ -30,8 +30,7 @@ def uncertain_l1(pred: torch.Tensor, target: torch.Tensor, logvar: torch.Tensor,
 
 def object_points(batch: dict[str, torch.Tensor], width: int, stride: int) -> torch.Tensor:
     """The objects' true 2D centres (B,K,2) in input pixels: their cells plus the offset targets."""
-    ind = batch["ind"]
-    return (torch.stack([ind % width, ind // width], -1).float() + batch["offset"]) * stride
+    return (cell_points(batch["ind"], width) + batch["offset"]) * stride
 
 
 def matching_targets(track_t: torch.Tensor, track_d: torch.Tensor, mask_t: torch.Tensor,
