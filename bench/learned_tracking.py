@@ -8,7 +8,7 @@ association only; tracker preset `kitti-mono`). Scored with TrackEval's Kitti2DB
 
     .venv/bin/python bench/learned_tracking.py [--checkpoint checkpoints/kitti-like/train/model.pt]
         [--compare NAME=CKPT ...] [--rows baseline +3d ...] [--clips 4] [--frames 100] [--backfill] [--fill-gaps N]
-        [--per-clip]
+        [--per-clip] [--threads 2]
 
 The rows with the GNN but no 3D ("+gnn", "2d_feature_*") take their association from the network
 the recipe trains without 3D on the same frozen detector and ReID (`train-no3d/model.pt` beside the
@@ -83,6 +83,9 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--seed", type=int, default=500)
     parser.add_argument("--work", type=Path, default=Path("bench/out/learned_tracking"))
+    parser.add_argument("--threads", type=int, default=2,
+                        help="torch CPU threads; 1 for each of two runs side by side (on 2 cores, two runs at 2 "
+                             "threads took 19 min each, at 1 thread under 2 min)")
     args = parser.parse_args()
     if not args.checkpoint.is_file():
         sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about 100 minutes on 2 CPU cores)")
@@ -96,7 +99,7 @@ def main() -> None:
     import torch
     from tabulate import tabulate
 
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
 
     def load(path: Path) -> P3DTrackModel:
         model = load_model(path)
