@@ -87,6 +87,8 @@ def main() -> None:
                         help="torch CPU threads; 1 for each of two runs side by side (on 2 cores, two runs at 2 "
                              "threads took 19 min each, at 1 thread under 2 min)")
     args = parser.parse_args()
+    if args.threads < 1:
+        parser.error(f"--threads must be at least 1, got {args.threads}")
     if not args.checkpoint.is_file():
         sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about 100 minutes on 2 CPU cores)")
     overrides = parse_settings(args.overrides)
