@@ -49,7 +49,7 @@ class SyntheticRecipe:
     More scenes rather than more passes over a few: 32 training clips at half the epochs of 16 (about
     the same steps) gave the full tracker on the validation clips (seeds 700-703, 710-713, kitti-mono)
     HOTA +0.7 and MOTA +3.3 (a better detector), IDF1 -0.9 and 28 more ID switches; 16 clips at half
-    the epochs of 8 had gained HOTA +3.1 (bench/README.md, "The checkpoint now"). A 3DRL stage of 2
+    the epochs of 8 had gained HOTA +3.1 (bench/runs.md, "The 32-clip checkpoint"). A 3DRL stage of 2
     epochs fit the labels better but gave 28 more ID switches and MOTA -0.6 on the same clips."""
 
     train_clips: int = 32
@@ -77,7 +77,7 @@ class SyntheticRecipe:
     # of the det stage, 0.03 gave the full tracker the highest HOTA and MOTA on the validation clips (seeds
     # 700-703, 710-713): 68.1 and 80.5 against 65.0 and 78.4 at 1.0, with 95 ID switches against 83. On the
     # benchmark's 12 held-out clips it gains HOTA +2.3 and MOTA +1.4 over 1.0, with 179 ID switches against
-    # 136 (bench/README.md, "The 3D loss weight" and "An eighth run"); with no depth loss in the det stage,
+    # 136 (bench/runs.md, "The 3D loss weight" and "An eighth run"); with no depth loss in the det stage,
     # 0.01 and 0.003 gave lower HOTA, MOTA and IDF1 on the validation clips ("An eleventh run"). The depth
     # loss (`w_depth` 0.1) starts with the 3drl stage, so the det stage trains the detector as the baseline
     # network's: on the validation clips the full tracker gained HOTA +0.73, MOTA +1.05 and IDF1 +1.22 with
