@@ -17,6 +17,7 @@ import multiprocessing as mp
 import resource
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -135,11 +136,14 @@ def matching_speed(device: torch.device, sizes: tuple[int, ...], batch: int) -> 
         print(f"  {n:>4} {ours:13.3f} {reference:10.3f} {reference / ours:7.2f}")
 
 
-def synthetic_batch(net: NetConfig, cfg: TrainConfig, frames: int, objects: int,
+def synthetic_batch(model: P3DTrackModel, cfg: TrainConfig, frames: int, objects: int,
                     device: torch.device) -> dict[str, torch.Tensor]:
-    """A batch shaped like FrameDataset's: frames in pairs sharing track ids, `objects` boxes each."""
+    """A batch shaped like FrameDataset's: frames in pairs sharing track ids, `objects` boxes each, seen by
+    the camera the network assumes without intrinsics."""
     rng = np.random.default_rng(0)
+    net = model.config
     height, width = cfg.input_size
+    camera, extent = model.image_geometry(None, width, height)
     fh, fw = height // net.stride, width // net.stride
     k = cfg.max_objects
     batch = {"image": torch.randn(frames, 3, height, width), "hm": torch.zeros(frames, net.num_classes, fh, fw),
@@ -147,7 +151,8 @@ def synthetic_batch(net: NetConfig, cfg: TrainConfig, frames: int, objects: int,
              "cls": torch.zeros(frames, k, dtype=torch.long), "ltrb": torch.zeros(frames, k, 4),
              "offset": torch.rand(frames, k, 2), "boxes": torch.zeros(frames, k, 4),
              "track": torch.full((frames, k), -1, dtype=torch.long), "c3d": torch.zeros(frames, k, 3),
-             "c3d_mask": torch.zeros(frames, k, dtype=torch.bool)}
+             "c3d_mask": torch.zeros(frames, k, dtype=torch.bool), "camera": camera.cpu().repeat(frames, 1),
+             "extent": extent.cpu().repeat(frames, 1)}
     n = min(objects, k)
     for f in range(frames):
         boxes = random_boxes(rng, n, width, height)
@@ -164,20 +169,20 @@ def synthetic_batch(net: NetConfig, cfg: TrainConfig, frames: int, objects: int,
     return {key: v.to(device) for key, v in batch.items()}
 
 
-def train_step(args: argparse.Namespace, stage: str, queue: mp.Queue) -> None:
-    """One timed training step (after one untimed) of `stage`, in its own process for a clean peak memory."""
+def train_step(args: argparse.Namespace, stage: str) -> tuple[float, int]:
+    """Seconds of one training step of `stage` (after one untimed) and the peak memory; run in a process of
+    its own for a clean peak."""
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     width, height = size(args.train_input)
     cfg = TrainConfig(input_size=(height, width), batch_size=args.batch, max_objects=args.objects)
-    net = NetConfig.full()
-    model = P3DTrackModel(net).to(device).train()
+    model = P3DTrackModel(NetConfig.full()).to(device).train()
     loss_fn = P3DTrackLoss(model, cfg)
     params = [p for n, p in model.named_parameters() if not n.startswith("reid.")]
     optimizer = torch.optim.Adam(params, lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
     amp = device.type == "cuda"
     scaler = torch.amp.GradScaler("cuda", enabled=amp)
-    batch = synthetic_batch(net, cfg, args.batch, args.objects, device)
+    batch = synthetic_batch(model, cfg, args.batch, args.objects, device)
     seconds = []
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
@@ -195,7 +200,7 @@ def train_step(args: argparse.Namespace, stage: str, queue: mp.Queue) -> None:
         seconds.append(time.perf_counter() - t0)
     peak = (torch.cuda.max_memory_allocated(device) if device.type == "cuda"
             else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
-    queue.put((seconds[-1], peak))
+    return seconds[-1], peak
 
 
 def main() -> None:
@@ -206,6 +211,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=None, help="timed runs per size (default: 3 CPU, 20 GPU)")
     parser.add_argument("--threads", type=int, default=1, help="CPU threads (1: robust on a shared machine)")
     parser.add_argument("--batch", type=int, default=8)
+    parser.add_argument("--match-sizes", default="10,20,32", help="n of the n x n graph-matching instances timed")
     parser.add_argument("--train-input", default=None,
                         help="WxH of the training step (default: 1280x384 on GPU, 640x192 on CPU)")
     parser.add_argument("--skip-train", action="store_true")
@@ -240,19 +246,16 @@ def main() -> None:
                   f"{r['total']:8.3f}  {1 / r['total']:6.2f}")
         print(f"  {text:>10} full/baseline total: {rows['full']['total'] / rows['baseline']['total']:.3f}")
 
-    matching_speed(device, (10, 20, 32), args.batch)
+    matching_speed(device, tuple(int(n) for n in args.match_sizes.split(",")), args.batch)
     if args.skip_train:
         return
     print(f"\ntraining step, batch {args.batch}, input {args.train_input}, {args.objects} objects a frame"
           f"{', fp16 autocast' if device.type == 'cuda' else ''} (second of two steps; peak memory "
           f"{'allocated on the GPU' if device.type == 'cuda' else 'RSS of the process'})")
-    ctx = mp.get_context("spawn")
     for stage in ("det", "3drl", "assoc"):
-        queue = ctx.Queue()
-        proc = ctx.Process(target=train_step, args=(args, stage, queue))
-        proc.start()
-        seconds, peak = queue.get()
-        proc.join()
+        # a pool of one fresh process per stage: its peak is the stage's own, and its failure is raised here
+        with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
+            seconds, peak = pool.submit(train_step, args, stage).result()
         note = f" ({args.batch // 2} frame pairs: frozen ReID, GNN, QP matching)" if stage == "assoc" else ""
         print(f"  {stage:6s} {seconds:8.2f} s/step  peak {peak / 2**30:6.2f} GiB{note}")
 
