@@ -14,11 +14,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def load_runner():
-    spec = importlib.util.spec_from_file_location("run_all", ROOT / "bench" / "run_all.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+_SPEC = importlib.util.spec_from_file_location("run_all", ROOT / "bench" / "run_all.py")
+run_all = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(run_all)
 
 
 def child(tmp_path: Path, exit_code: int) -> list[str]:
@@ -32,10 +30,9 @@ def child(tmp_path: Path, exit_code: int) -> list[str]:
 
 
 def test_report_is_written_while_the_benchmark_runs(tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
-    runner = load_runner()
     report = tmp_path / "bench.txt"
     codes: list[int] = []
-    thread = threading.Thread(target=lambda: codes.append(runner.run_benchmark(child(tmp_path, 0), report, tmp_path)))
+    thread = threading.Thread(target=lambda: codes.append(run_all.run_benchmark(child(tmp_path, 0), report, tmp_path)))
     thread.start()
     end = time.time() + 20
     while time.time() < end and "first figure" not in (report.read_text() if report.exists() else ""):
@@ -54,7 +51,7 @@ def test_report_is_written_while_the_benchmark_runs(tmp_path: Path, capfd: pytes
 def test_failing_benchmark_keeps_its_stderr_tail(tmp_path: Path) -> None:
     (tmp_path / "go").touch()
     report = tmp_path / "bench.txt"
-    assert load_runner().run_benchmark(child(tmp_path, 3), report, tmp_path) == 3
+    assert run_all.run_benchmark(child(tmp_path, 3), report, tmp_path) == 3
     text = report.read_text()
     assert text.startswith("first figure\nsecond figure\n")
     assert "[exit 3; last lines of stderr]\nprogress 1/2\nprogress 2/2\n" in text
