@@ -26,6 +26,11 @@ ROW_FIELDS = ("frame", "track_id", "x", "y", "w", "h", "conf", "cls", "visibilit
 TEN_COLUMN_FIELDS = ROW_FIELDS[:7] + ("world_x", "world_y", "world_z")
 
 
+def row_fields(count: int) -> tuple[str, ...]:
+    """The names of a row's columns, given how many it has."""
+    return TEN_COLUMN_FIELDS if count == 10 else ROW_FIELDS
+
+
 @dataclass
 class MotRow:
     """One line of a MOTChallenge file; cls and visibility are -1 where the file has no such column."""
@@ -61,8 +66,7 @@ def read_gt(path: str | Path, num_frames: int | None = None,
         tokens = [t.strip() for t in raw.split(",")]
         if not 6 <= len(tokens) <= 10:
             raise FormatError(path, f"expected 6 to 10 comma-separated columns, got {len(tokens)}", lineno)
-        names = TEN_COLUMN_FIELDS if len(tokens) == 10 else ROW_FIELDS
-        values = [parse_float(path, lineno, name, token) for name, token in zip(names, tokens)]
+        values = [parse_float(path, lineno, name, token) for name, token in zip(row_fields(len(tokens)), tokens)]
         frame = parse_int(path, lineno, "frame", tokens[0])
         if frame < 1 or (num_frames is not None and frame > num_frames):
             raise FormatError(path, f"frame {frame} is outside the clip (1..{num_frames or 'N'}; "

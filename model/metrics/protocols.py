@@ -15,6 +15,8 @@ from pathlib import Path
 from typing import Literal
 
 from model.formats.errors import FormatError
+from model.formats.kitti import LABEL_FIELDS, parse_float, parse_int
+from model.formats.mot import row_fields
 
 Protocol = Literal["kitti", "mot"]
 TRACKER = "tracker"
@@ -30,12 +32,24 @@ class SequenceFiles:
     num_frames: int
 
 
-def _check_columns(path: Path, protocol: Protocol) -> None:
-    """TrackEval fails with bare index errors on short rows; name the line instead."""
-    needed, sep = (17, None) if protocol == "kitti" else (6, ",")
+def last_frame(path: Path, protocol: Protocol) -> int:
+    """The last 0-based frame of a KITTI or MOTChallenge (1-based) file, every row checked on the way:
+    TrackEval fails on a short or non-numeric row with a bare index or float error, so name the line
+    and the field instead."""
+    kitti = protocol == "kitti"
+    last = 0
     for lineno, raw in enumerate(path.read_text().splitlines(), start=1):
-        if raw.strip() and len(raw.split(sep)) < needed:
-            raise FormatError(path, f"expected at least {needed} columns, got {len(raw.split(sep))}", lineno)
+        if not raw.strip():
+            continue
+        tokens = raw.split() if kitti else [t.strip() for t in raw.split(",")]
+        needed, names = (17, (*LABEL_FIELDS, "score")) if kitti else (6, row_fields(len(tokens)))
+        if len(tokens) < needed:
+            raise FormatError(path, f"expected at least {needed} columns, got {len(tokens)}", lineno)
+        for name, token in zip(names, tokens):
+            if name != "type":
+                parse_float(path, lineno, name, token)
+        last = max(last, parse_int(path, lineno, "frame", tokens[0]))
+    return last - (not kitti)
 
 
 def preprocess(sequences: list[SequenceFiles], protocol: Protocol, cls: str | None = None) -> dict[str, dict]:
@@ -43,8 +57,8 @@ def preprocess(sequences: list[SequenceFiles], protocol: Protocol, cls: str | No
     import trackeval
 
     for seq in sequences:
-        _check_columns(seq.gt, protocol)
-        _check_columns(seq.result, protocol)
+        last_frame(seq.gt, protocol)
+        last_frame(seq.result, protocol)
     scratch = Path(tempfile.mkdtemp(prefix="p3d-eval-"))
     try:
         gt_root, res_root = scratch / "gt", scratch / "trackers" / TRACKER / "data"

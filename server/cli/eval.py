@@ -39,13 +39,6 @@ def pair_files(gt: Path, res: Path, protocol: str) -> dict[str, tuple[Path, Path
     return pairs
 
 
-def _last_frame(path: Path, protocol: str) -> int:
-    """The last 0-based frame of a KITTI or MOT (1-based) file."""
-    sep = None if protocol == "kitti" else ","
-    frames = [int(float(line.split(sep)[0])) for line in path.read_text().splitlines() if line.strip()]
-    return max(frames, default=0) - (protocol == "mot")
-
-
 def _poses(gt: Path, name: str, poses: Path | None, calib: Path | None, oxts: Path | None):
     """Poses for the static/moving split: given files, else the KITTI split around label_02, else None."""
     from model.formats.kitti import oxts_to_poses, read_calib, read_oxts, read_poses
@@ -78,7 +71,7 @@ def register(app: typer.Typer) -> None:
         from model.formats.errors import FormatError
         from model.formats.kitti import read_labels
         from model.metrics.evaluate import evaluate, format_table, json_safe
-        from model.metrics.protocols import SequenceFiles
+        from model.metrics.protocols import SequenceFiles, last_frame
         from model.metrics.track_depth import track_depth_metrics
         from model.track.io import format_tracks, read_tracks_json
 
@@ -93,7 +86,7 @@ def register(app: typer.Typer) -> None:
                         r.write_text(format_tracks(states, protocol.value, names))
                         if protocol == EvalProtocol.kitti:
                             depth[name] = track_depth_metrics(read_labels(g), states, _poses(g, name, poses, calib, oxts))
-                    frames = max(_last_frame(g, protocol.value), _last_frame(r, protocol.value)) + 1
+                    frames = max(last_frame(g, protocol.value), last_frame(r, protocol.value)) + 1
                     seqs.append(SequenceFiles(name, g, r, frames))
                 scores = evaluate(seqs, protocol.value, cls)
         except (FormatError, OSError, ValueError) as exc:

@@ -90,6 +90,13 @@ def test_malformed_result_files_name_the_line(tmp_path: Path):
     (tmp_path / "res.txt").write_text("0 1 Car 0 0 -10 1 1 50 50\n")
     with pytest.raises(FormatError, match=r"res.txt:1: expected at least 17 columns"):
         evaluate([SequenceFiles("0000", tmp_path / "gt.txt", tmp_path / "res.txt", 1)], "kitti")
+    (tmp_path / "res.txt").write_text("0 1 Car 0 0 -10 1 1 50 50 1 1 1 0 0 10 0 0.9\n0 2 Car 0 0 -10 1 1 5O 50 1 1 1 0 0 10 0 0.9\n")
+    with pytest.raises(FormatError, match=r"res.txt:2: field 'x2': expected a number, got '5O'"):
+        evaluate([SequenceFiles("0000", tmp_path / "gt.txt", tmp_path / "res.txt", 1)], "kitti")
+    (tmp_path / "gt.txt").write_text("1,1,10,10,40,40,1\n")
+    (tmp_path / "res.txt").write_text("1,1,10,10,40,40,1\n1,2,10,10,40,nan,1\n")
+    with pytest.raises(FormatError, match=r"res.txt:2: field 'h': expected a finite number"):
+        evaluate([SequenceFiles("0000", tmp_path / "gt.txt", tmp_path / "res.txt", 1)], "mot")
 
 
 def test_mot17_protocol_drops_distractors_and_zero_marked_boxes(tmp_path: Path):

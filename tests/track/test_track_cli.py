@@ -105,6 +105,21 @@ def test_track_dets_reports_bad_input_and_exits_2(tmp_path: Path):
     assert out.exit_code == 2 and "alhpa" in out.output
 
 
+
+@pytest.mark.parametrize(("protocol", "gt", "res", "where"), [
+    ("kitti", "0 3 Car 0 0 -10 1 1 50 50 1.5 1.6 3.9 0 1 15 0\n", "0 1 Car 0 0 -10 1 1 50 x 1 1 1 0 0 10 0 0.9\n",
+     "res.txt:1: field 'y2': expected a number, got 'x'"),
+    ("kitti", "0 3 Car 0 0 -10 1 1 50 50 1.5 1.6 3.9 0 1 15 0\nI 3 Car 0 0 -10 1 1 50 50 1.5 1.6 3.9 0 1 15 0\n",
+     "0 1 Car 0 0 -10 1 1 50 50 1 1 1 0 0 10 0 0.9\n", "gt.txt:2: field 'frame'"),
+    ("mot", "1,1,10,10,40,40,1\n", "1,1,10,10,40,40\n1,2,10,ten,40,40\n", "res.txt:2: field 'y'"),
+])
+def test_eval_names_the_file_line_and_field_of_a_bad_row(tmp_path: Path, protocol: str, gt: str, res: str, where: str):
+    (tmp_path / "gt.txt").write_text(gt)
+    (tmp_path / "res.txt").write_text(res)
+    out = CliRunner().invoke(app, ["eval", "--gt", str(tmp_path / "gt.txt"), "--res", str(tmp_path / "res.txt"),
+                                   "--protocol", protocol])
+    assert out.exit_code == 2 and where in out.output, out.output
+
 def test_track_dets_fills_gaps_and_marks_them(tmp_path: Path):
     dets = write_dets(tmp_path / "dets.csv", frames=10)
     lines = dets.read_text().splitlines(keepends=True)
