@@ -21,12 +21,11 @@ from model.types import Detections, TrackState
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """IoU of every box in a (T, 4) with every box in b (N, 4), x1 y1 x2 y2."""
-    w = np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])
-    h = np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])
-    inter = np.maximum(w, 0) * np.maximum(h, 0)
-    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    return inter / np.maximum(area_a[:, None] + area_b[None, :] - inter, 1e-9)
+    wh = np.maximum(np.minimum(a[:, None, 2:], b[None, :, 2:]) - np.maximum(a[:, None, :2], b[None, :, :2]), 0)
+    inter = wh[..., 0] * wh[..., 1]
+    size_a, size_b = a[:, 2:] - a[:, :2], b[:, 2:] - b[:, :2]
+    area_a, area_b = size_a[:, 0] * size_a[:, 1], size_b[:, 0] * size_b[:, 1]
+    return inter / np.maximum(area_a[:, None] + area_b - inter, 1e-9)
 
 
 def mahalanobis2(mean: np.ndarray, cov_inv: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -34,6 +33,9 @@ def mahalanobis2(mean: np.ndarray, cov_inv: np.ndarray, z: np.ndarray) -> np.nda
     (T, D, D) of the innovation covariances."""
     diff = z[None] - mean[:, None]
     return ((diff @ cov_inv) * diff).sum(axis=2)
+
+
+_Z_AXIS = np.array([0.0, 0.0, 1.0])
 
 
 def _to_camera(points: np.ndarray, pose: np.ndarray | None) -> np.ndarray:
@@ -73,6 +75,7 @@ class Tracker:
         self.gate2d = float(chi2.ppf(self.config.gate_prob, 4))
         self.q3d = white_noise_q(self.config.accel_std)
         self.iso_noise = self.config.meas_std**2 * np.eye(3)
+        self.log_det_iso = 4 * np.log(self.config.meas_std)
         self.reset()
 
     @property
@@ -103,9 +106,9 @@ class Tracker:
         growing with depth, as depth from a detector or from pseudo labels is worse far away."""
         s = self.config.meas_std
         along = s + self.config.meas_depth_rel * np.abs(centers_cam[:, 2])
-        z_axis = pose[:3, 2] if pose is not None else np.array([0.0, 0.0, 1.0])
-        cov = (along**2 - s**2)[:, None, None] * np.outer(z_axis, z_axis) + self.iso_noise
-        return cov, 2 * np.log(along) + 4 * np.log(s)
+        z_axis = pose[:3, 2] if pose is not None else _Z_AXIS
+        cov = (along**2 - s**2)[:, None, None] * (z_axis[:, None] * z_axis) + self.iso_noise
+        return cov, 2 * np.log(along) + self.log_det_iso
 
     @staticmethod
     def _measurements(dets: Detections, pose: np.ndarray | None) -> np.ndarray | None:
@@ -180,7 +183,7 @@ class Tracker:
         pairs; returns matches and what stays unmatched."""
         if len(rows) == 0 or len(cols) == 0:
             return [], rows, cols
-        if (allowed.sum(axis=0) <= 1).all() and (allowed.sum(axis=1) <= 1).all():
+        if allowed.sum(axis=0).max() <= 1 and allowed.sum(axis=1).max() <= 1:
             r, c = np.nonzero(allowed)  # no pair competes for a row or column: Hungarian would take them all
         else:
             cost = 1.0 - sim
@@ -228,11 +231,11 @@ class Tracker:
         if cfg.low_score_stage and len(recent) and len(low):
             ok = allowed[recent][:, low]
             if cfg.low_iou > 0:
-                ok = ok & (iou[np.ix_(recent, low)] >= cfg.low_iou)
+                ok = ok & (iou[recent][:, low] >= cfg.low_iou)
             more, recent, _ = self._match(sim[recent][:, low], ok, recent, low)
             matches += more
         if len(recent) and len(high):
-            stage_iou = iou[np.ix_(recent, high)]
+            stage_iou = iou[recent][:, high]
             ok = (stage_iou >= cfg.iou_threshold) & appearance_ok[recent][:, high]
             more, _, high = self._match(stage_iou, ok, recent, high)
             matches += more
@@ -258,10 +261,11 @@ class Tracker:
             for k, i in matches:
                 self.tracks[k].add_appearance(dets.embeddings[i], cfg.ema)
         self.last[rows, :4], self.last[rows, 4] = dets.boxes[cols], dets.scores[cols]
-        self.book[rows, 5] = dets.classes[cols]
-        self.book[rows, 1] = 0
-        self.book[rows, 2] += 1
-        self.book[rows, 3] |= self.book[rows, 2] >= cfg.min_hits
+        book = self.book[rows]
+        book[:, 5], book[:, 1] = dets.classes[cols], 0
+        book[:, 2] += 1
+        book[:, 3] |= book[:, 2] >= cfg.min_hits
+        self.book[rows] = book
         if self.box_filter:
             self.kfbox.update(rows, box_to_xyah(dets.boxes[cols].astype(np.float64)), self.sbox[rows])
         if centers is not None:
@@ -271,7 +275,8 @@ class Tracker:
                 self.kf3d.x[fresh, :3], self.kf3d.x[fresh, 3:] = centers[fresh_cols], 0.0
                 self.kf3d.P[fresh] = self._prior(dets, fresh_cols, world_from_camera)
                 self.book[fresh, 0] = 1
-            self.kf3d.update(rows[seen], centers[cols[seen]], self.s3d_inv[rows[seen]])
+                rows, cols = rows[seen], cols[seen]
+            self.kf3d.update(rows, centers[cols], self.s3d_inv[rows])
         self._start(dets, new, centers, world_from_camera)
         alive = self.since <= np.where(self.confirmed, cfg.max_age, cfg.tentative_max_age)
         if not alive.all():
@@ -328,13 +333,12 @@ class Tracker:
         if not len(out):
             return []
         world = self.kf3d.mean[out]
-        cam = _to_camera(world, pose)
-        has3d = self.has3d[out].tolist()
-        cam_l = [tuple(c) if h else None for c, h in zip(cam.tolist(), has3d)]
-        world_l = [tuple(w) if h and pose is not None else None for w, h in zip(world.tolist(), has3d)]
-        return [TrackState(self.frame, track_id, tuple(last[:4]), last[4], cls, c, w)
-                for track_id, cls, last, c, w in zip(self.book[out, 4].tolist(), self.book[out, 5].tolist(),
-                                                     self.last[out].tolist(), cam_l, world_l)]
+        cam = _to_camera(world, pose).tolist()
+        world = world.tolist() if pose is not None else [None] * len(out)
+        return [TrackState(self.frame, track_id, tuple(last[:4]), last[4], cls, tuple(c) if has3d else None,
+                           tuple(w) if has3d and w is not None else None)
+                for (has3d, _, _, _, track_id, cls), last, c, w in zip(self.book[out].tolist(),
+                                                                        self.last[out].tolist(), cam, world)]
 
 
 def track_sequence(tracker: Tracker, dets_by_frame: dict[int, Detections], num_frames: int,
