@@ -19,7 +19,8 @@ paper's Table 2 where "+ 3D representation" adds the 3D head to the network. The
 against both baselines: the same detections re-linked without 3D, and the baseline network's own.
 
 Under the targets it prints how many true boxes no detection covers at IoU 0.5 (no association can
-report them, so they bound every row's MOTA) and, per row, the errors left to association.
+report them, so they bound every row's MOTA) and, per row, the errors left to association; under the
+main table, each row's ID switches by kind (`model.metrics.switches`): which lever would remove them.
 `--backfill` and `--fill-gaps N` score every row as the `track` job does with `backfill` (each track's
 detections from before it was confirmed reported too) and `fill_gaps` N (holes of up to N frames
 inside a track interpolated), offline; without them the rows score the online tracker's output.
@@ -44,6 +45,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from model.formats.pseudolabels import read_pseudo_labels
+from model.metrics.evaluate import SWITCH_COLUMNS
 from model.nets import P3DTrackModel, load_model
 from model.track import ABLATIONS, make_config, parse_settings
 from model.track.evaluation import depth_scores, load_eval_clips, score_tracks, track_clips
@@ -157,6 +159,10 @@ def main() -> None:
     table = [[f"{label} {row}", *(100 * m[k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")), int(m["IDSW"])]
              for label, r in results.items() for row, m in r["tracking"].items()]
     print(tabulate(table, headers=["row", "HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW"], floatfmt=".2f"))
+    print("\nID switches by what became of the old track: reborn after a gap (re-finding lost tracks would help), "
+          "replaced at once, swapped onto another object, drifted onto none; fresh: to a new track")
+    print(tabulate([[f"{label} {row}", *(int(m[k]) for k in SWITCH_COLUMNS)] for label, r in results.items()
+                    for row, m in r["tracking"].items()], headers=["row", *SWITCH_COLUMNS]))
     if args.per_clip:
         print_per_clip(results, names)
 

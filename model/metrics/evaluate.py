@@ -1,5 +1,5 @@
-"""One call for a whole evaluation: protocol preprocessing, then TrackEval's HOTA family and
-motmetrics' CLEAR MOT + IDF1 on the same data, per sequence and combined."""
+"""One call for a whole evaluation: protocol preprocessing, then TrackEval's HOTA family,
+motmetrics' CLEAR MOT + IDF1 and the ID switches by kind on the same data, per sequence and combined."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import math
 from model.metrics.protocols import Protocol, SequenceFiles, preprocess
 
 TABLE_COLUMNS = ("HOTA", "DetA", "AssA", "LocA", "MOTA", "MOTP", "IDF1", "IDSW", "FP", "FN", "MT", "ML", "Frag")
+SWITCH_COLUMNS = ("IDSW", "IDSW_reborn", "IDSW_replaced", "IDSW_swapped", "IDSW_drifted", "IDSW_fresh")
 
 
 def evaluate(sequences: list[SequenceFiles], protocol: Protocol, cls: str | None = None) -> dict[str, dict[str, float]]:
@@ -19,10 +20,17 @@ def evaluate_data(data: dict[str, dict]) -> dict[str, dict[str, float]]:
     """`evaluate` on sequences already preprocessed (`preprocess`), for callers that also read the data."""
     from model.metrics.hota import hota
     from model.metrics.mot import clear_mot
+    from model.metrics.switches import switch_counts, switches
 
     scores = hota(data)
     for name, values in clear_mot(data).items():
         scores[name].update(values)
+    every = []
+    for name, sequence in data.items():
+        found = switches(sequence)
+        scores[name].update(switch_counts(found))
+        every += found
+    scores["COMBINED"].update(switch_counts(every))
     return scores
 
 
@@ -30,8 +38,8 @@ def format_table(scores: dict[str, dict[str, float]], columns: tuple[str, ...] =
     """A plain-text table, percentages for ratios as the papers print them."""
     from tabulate import tabulate
 
-    counts = {"IDSW", "FP", "FN", "MT", "ML", "Frag", "GT", "PT"}
-    rows = [[name] + [f"{v[c]:.0f}" if c in counts else f"{100 * v[c]:.2f}" for c in columns]
+    counts = {"FP", "FN", "MT", "ML", "Frag", "GT", "PT"}
+    rows = [[name] + [f"{v[c]:.0f}" if c in counts or c.startswith("IDSW") else f"{100 * v[c]:.2f}" for c in columns]
             for name, v in scores.items()]
     return tabulate(rows, headers=["sequence", *columns], tablefmt="simple")
 

@@ -79,7 +79,7 @@ def score_tracks(clips: list[EvalClip], tracked: list[list[TrackState]], model: 
     """KITTI-protocol (class car) metrics of the tracker's output on the clips (class names from `model`), with
     GT, the true boxes scored, and FN_undetected, those of them no detection overlaps at IoU 0.5: no
     association can report them, so 1 - FN_undetected / GT bounds the MOTA of every row on these detections."""
-    from model.metrics.evaluate import evaluate_data
+    from model.metrics.evaluate import SWITCH_COLUMNS, evaluate_data
     from model.metrics.protocols import SequenceFiles, preprocess
     from model.track.io import format_tracks
 
@@ -96,7 +96,8 @@ def score_tracks(clips: list[EvalClip], tracked: list[list[TrackState]], model: 
     truth = [data[clip.seq.name]["gt_dets"] for clip in clips]
     gt = sum(len(boxes) for frames in truth for boxes in frames)
     undetected = sum(_undetected(clip.dets, frames) for clip, frames in zip(clips, truth))
-    return {**{k: float(combined[k]) for k in TRACKING_KEYS}, "GT": float(gt), "FN_undetected": float(undetected)}
+    return {**{k: float(combined[k]) for k in (*TRACKING_KEYS, *SWITCH_COLUMNS[1:])}, "GT": float(gt),
+            "FN_undetected": float(undetected)}
 
 
 def _undetected(dets: dict[int, Detections], truth: list[np.ndarray]) -> int:

@@ -70,7 +70,7 @@ def register(app: typer.Typer) -> None:
         """Score tracking results per sequence and combined."""
         from model.formats.errors import FormatError
         from model.formats.kitti import read_labels
-        from model.metrics.evaluate import evaluate, format_table, json_safe
+        from model.metrics.evaluate import SWITCH_COLUMNS, evaluate, format_table, json_safe
         from model.metrics.protocols import SequenceFiles, last_frame
         from model.metrics.track_depth import track_depth_metrics
         from model.track.io import format_tracks, read_tracks_json
@@ -93,6 +93,9 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
         typer.echo(format_table(scores))
+        typer.echo("\nID switches by what became of the old track: reborn after a gap, replaced at once, swapped "
+                   "onto another object, drifted onto none; fresh: to a track that had matched nothing before")
+        typer.echo(format_table(scores, SWITCH_COLUMNS))
         for name, split in depth.items():
             for part, m in split.items():
                 typer.echo(f"depth {name} {part:11s} n={m['count']:5d}  d1 {m['delta1']:.3f}  AbsRel {m['abs_rel']:.3f}  "

@@ -111,3 +111,28 @@ def test_mot17_protocol_drops_distractors_and_zero_marked_boxes(tmp_path: Path):
     (tmp_path / "res.txt").write_text("\n".join(res) + "\n")
     combined = evaluate([SequenceFiles("seq", tmp_path / "gt.txt", tmp_path / "res.txt", 3)], "mot")["COMBINED"]
     assert combined["GT"] == 1 and combined["FN"] == 0 and combined["FP"] == 3 and combined["IDSW"] == 0
+
+
+def test_id_switches_are_sorted_by_what_became_of_the_old_track(tmp_path: Path):
+    """Five objects, one of each kind of switch (two for the swap): the kinds add up to motmetrics' IDSW."""
+    def box(slot: int) -> tuple[int, int, int, int]:
+        return (150 * slot, 100, 150 * slot + 100, 200)
+
+    gt, res = [], []
+    for f in range(10):
+        gt += [car(f, obj, box(obj)) for obj in range(5)]
+        if f not in (4, 5):  # object 0 missed twice, then found by a new track: reborn
+            res.append(car(f, 10 if f < 4 else 11, box(0)))
+        res.append(car(f, 20 if f < 5 else 21, box(1)))  # track 20 ends, 21 takes object 1 at once: replaced
+        res += [car(f, 30, box(2 if f < 5 else 3)), car(f, 40, box(3 if f < 5 else 2))]  # swapped, twice
+        res.append(car(f, 50, box(4 if f < 5 else 6)))  # track 50 leaves object 4 for empty road: drifted
+        if f >= 5:
+            res.append(car(f, 51, box(4)))
+    for obj in res:
+        obj.score = 0.9
+    write_labels(tmp_path / "gt.txt", gt)
+    write_labels(tmp_path / "res.txt", res)
+    combined = evaluate([SequenceFiles("0000", tmp_path / "gt.txt", tmp_path / "res.txt", 10)], "kitti", "car")["COMBINED"]
+    kinds = {k: combined[f"IDSW_{k}"] for k in ("reborn", "replaced", "swapped", "drifted", "fresh")}
+    assert combined["IDSW"] == 5
+    assert kinds == {"reborn": 1, "replaced": 1, "swapped": 2, "drifted": 1, "fresh": 3}

@@ -71,9 +71,10 @@ def test_track_dets_writes_kitti_and_mot(tmp_path: Path):
     out = runner.invoke(app, ["eval", "--gt", str(gt_dir), "--res", str(res_dir), "--protocol", "kitti",
                               "--json", str(tmp_path / "scores.json")])
     assert out.exit_code == 0, out.output
-    assert "COMBINED" in out.output
+    assert "COMBINED" in out.output and "IDSW_reborn" in out.output
     scores = json.loads((tmp_path / "scores.json").read_text())["tracking"]["COMBINED"]
     assert scores["HOTA"] == pytest.approx(1.0) and scores["MOTA"] == 1.0 and scores["IDSW"] == 0
+    assert scores["IDSW_reborn"] == scores["IDSW_swapped"] == 0
 
     out = runner.invoke(app, ["track-dets", "--dets", str(dets), "--out", str(tmp_path / "res.json"), "--format",
                               "json", "--config", "kitti"])
