@@ -19,15 +19,16 @@ def evaluate(sequences: list[SequenceFiles], protocol: Protocol, cls: str | None
 def evaluate_data(data: dict[str, dict]) -> dict[str, dict[str, float]]:
     """`evaluate` on sequences already preprocessed (`preprocess`), for callers that also read the data."""
     from model.metrics.hota import hota
-    from model.metrics.mot import clear_mot
+    from model.metrics.mot import accumulate, clear_mot
     from model.metrics.switches import switch_counts, switches
 
     scores = hota(data)
-    for name, values in clear_mot(data).items():
+    accumulators = {name: accumulate(sequence) for name, sequence in data.items()}  # CLEAR MOT's and the switches'
+    for name, values in clear_mot(accumulators).items():
         scores[name].update(values)
     every = []
     for name, sequence in data.items():
-        found = switches(sequence)
+        found = switches(sequence, accumulators[name].mot_events)
         scores[name].update(switch_counts(found))
         every += found
     scores["COMBINED"].update(switch_counts(every))

@@ -36,10 +36,10 @@ def accumulate(data: dict, iou_threshold: float = 0.5) -> mm.MOTAccumulator:
     return acc
 
 
-def clear_mot(per_sequence: dict[str, dict]) -> dict[str, dict[str, float]]:
-    """Per sequence and "COMBINED" (motmetrics' overall row), keyed by MOTChallenge's short names."""
-    names = list(per_sequence)
-    summary = mm.metrics.create().compute_many([accumulate(per_sequence[n]) for n in names], metrics=list(METRICS),
+def clear_mot(accumulators: dict[str, mm.MOTAccumulator]) -> dict[str, dict[str, float]]:
+    """Per sequence (`accumulate`d) and "COMBINED" (motmetrics' overall row), keyed by MOTChallenge's short names."""
+    names = list(accumulators)
+    summary = mm.metrics.create().compute_many([accumulators[n] for n in names], metrics=list(METRICS),
                                                names=names, generate_overall=True)
     summary = summary.rename(index={"OVERALL": "COMBINED"})
     return {str(name): {NAMES[m]: float(row[m]) for m in METRICS} for name, row in summary.iterrows()}

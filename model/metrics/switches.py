@@ -15,8 +15,12 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 SWITCH_KINDS = ("reborn", "replaced", "swapped", "drifted")
 
@@ -32,11 +36,9 @@ class Switch:
     fresh: bool  # the new track matched no true object before this frame
 
 
-def switches(data: dict) -> list[Switch]:
-    """The ID switches of one sequence of preprocessed data (`model.metrics.protocols.preprocess`)."""
-    from model.metrics.mot import accumulate
-
-    events = accumulate(data).mot_events
+def switches(data: dict, events: pd.DataFrame) -> list[Switch]:
+    """The ID switches of one sequence of preprocessed data (`model.metrics.protocols.preprocess`), from the
+    events of its motmetrics accumulator (`model.metrics.mot.accumulate(data).mot_events`)."""
     assigned = events[events.Type.isin(["MATCH", "SWITCH"])]
     frames = assigned.index.get_level_values("FrameId").to_numpy()
     objects, tracks = assigned.OId.to_numpy(dtype=np.int64), assigned.HId.to_numpy(dtype=np.int64)

@@ -311,8 +311,9 @@ class Tracker:
         """New tracklets from unmatched high-score detections; tentative until `min_hits` matches, except
         on a clip's first frame, which has no history to confirm them against. With `birth_overlap`, none
         from a detection lying mostly inside a box matched in this frame."""
-        if len(new) and self.config.birth_overlap > 0 and (self.since == 0).any():
-            inside = box_overlap_share(dets.boxes[new].astype(np.float64), self.last[self.since == 0, :4])
+        matched = self.since == 0
+        if len(new) and self.config.birth_overlap > 0 and matched.any():
+            inside = box_overlap_share(dets.boxes[new].astype(np.float64), self.last[matched, :4])
             new = new[inside.max(axis=1) < self.config.birth_overlap]
         if len(new) == 0:
             return
