@@ -140,10 +140,11 @@ class Tracker:
         d2, cam, spread, motion_ok = None, None, None, np.ones(shape, bool)
         if centers is not None and self.has3d.any():
             d2 = mahalanobis2(self.kf3d.mean, self.s3d_inv, centers)
-            spread = np.repeat(self.s3d_spread[:, None], len(dets), axis=1)
+            spread = np.broadcast_to(self.s3d_spread[:, None], shape)  # a view: copied only for border boxes
             wide = self._widened(dets)
             if wide is not None:
                 d2[:, wide] = mahalanobis2(self.kf3d.mean, self.s3d_inv_wide, centers[wide])
+                spread = spread.copy()
                 spread[:, wide] = self.s3d_spread_wide[:, None]
             cam = self.pred_cam
             if not self.has3d.all():  # NaN rows: tracklets started without a centre, the 3D term cannot judge
