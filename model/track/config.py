@@ -48,11 +48,6 @@ class TrackerConfig:
     # ratio of a turning or truncated car far off, while the 3D gate and the appearance still hold it.
     # Short tracklets are mostly false detections, which this would keep alive (docs/tracking.md).
     lost_gate_hits: int = 0
-    # A high-score detection lying at least this share (of its own area) inside a box matched in the same
-    # frame starts no tracklet (0: off). A second, smaller box on a car already tracked (part of a half-hidden
-    # car, a duplicate) otherwise starts a tracklet that later takes the car over: most ID switches on the
-    # validation clips were such new tracks (bench/runs.md, "A twenty-sixth run"). An experiment, in no preset.
-    birth_overlap: float = 0.0
     # 3D Kalman filter, metres and frames
     meas_std: float = 0.3  # noise of a measured centre across the line of sight
     meas_depth_rel: float = 0.02  # extra noise along the line of sight, per metre of depth
@@ -70,7 +65,7 @@ class TrackerConfig:
         if self.motion not in ("none", "kf2d", "kf3d"):
             raise ValueError(f"motion must be none, kf2d or kf3d, got {self.motion!r}")
         for name in ("alpha", "appearance_gate", "high_score", "low_score", "iou_threshold", "low_iou",
-                     "recent_iou", "recent_appearance_iou", "birth_overlap", "gate_prob"):
+                     "recent_iou", "recent_appearance_iou", "gate_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must lie in 0..1, got {getattr(self, name)}")
         if self.low_score > self.high_score:

@@ -19,25 +19,13 @@ from model.track.scoring import GeometricScorer, PairGeometry, Scorer
 from model.types import Detections, TrackState
 
 
-def _intersections(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Intersection areas (T, N) of every box in a (T, 4) with every box in b (N, 4), x1 y1 x2 y2, and
-    the boxes' own areas (T,) and (N,)."""
-    wh = np.maximum(np.minimum(a[:, None, 2:], b[None, :, 2:]) - np.maximum(a[:, None, :2], b[None, :, :2]), 0)
-    size_a, size_b = a[:, 2:] - a[:, :2], b[:, 2:] - b[:, :2]
-    return wh[..., 0] * wh[..., 1], size_a[:, 0] * size_a[:, 1], size_b[:, 0] * size_b[:, 1]
-
-
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """IoU of every box in a (T, 4) with every box in b (N, 4), x1 y1 x2 y2."""
-    inter, area_a, area_b = _intersections(a, b)
+    wh = np.maximum(np.minimum(a[:, None, 2:], b[None, :, 2:]) - np.maximum(a[:, None, :2], b[None, :, :2]), 0)
+    inter = wh[..., 0] * wh[..., 1]
+    size_a, size_b = a[:, 2:] - a[:, :2], b[:, 2:] - b[:, :2]
+    area_a, area_b = size_a[:, 0] * size_a[:, 1], size_b[:, 0] * size_b[:, 1]
     return inter / np.maximum(area_a[:, None] + area_b - inter, 1e-9)
-
-
-def box_overlap_share(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Share (T, N) of each box in a lying inside each box in b: a small box within a big one scores 1,
-    where its IoU would be small."""
-    inter, area_a, _ = _intersections(a, b)
-    return inter / np.maximum(area_a[:, None], 1e-9)
 
 
 def mahalanobis2(mean: np.ndarray, cov_inv: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -334,12 +322,7 @@ class Tracker:
     def _start(self, dets: Detections, new: np.ndarray, centers: np.ndarray | None,
                pose: np.ndarray | None) -> None:
         """New tracklets from unmatched high-score detections; tentative until `min_hits` matches, except
-        on a clip's first frame, which has no history to confirm them against. With `birth_overlap`, none
-        from a detection lying mostly inside a box matched in this frame."""
-        matched = self.since == 0
-        if len(new) and self.config.birth_overlap > 0 and matched.any():
-            inside = box_overlap_share(dets.boxes[new].astype(np.float64), self.last[matched, :4])
-            new = new[inside.max(axis=1) < self.config.birth_overlap]
+        on a clip's first frame, which has no history to confirm them against."""
         if len(new) == 0:
             return
         ids = np.arange(self.next_id, self.next_id + len(new))

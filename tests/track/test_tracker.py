@@ -142,16 +142,6 @@ def test_every_ablation_runs(ablation: str):
     assert len({s.track_id for s in states}) >= 2 and len(states) >= 20
 
 
-@pytest.mark.parametrize("birth_overlap, tracks", [(0.0, 2), (0.7, 1)])
-def test_a_box_inside_a_tracked_one_starts_a_track_only_without_birth_overlap(birth_overlap: float, tracks: int):
-    """From frame 3 a second, smaller box lies wholly inside a tracked car's (IoU 0.14, a part or a duplicate):
-    it starts a tracklet of its own unless `birth_overlap` asks new boxes to lie mostly outside matched ones."""
-    scene = {f: dets([box_at(300, 80), [270, 170, 300, 200]] if f >= 3 else [box_at(300, 80)]) for f in range(10)}
-    states, _ = track_sequence(Tracker(make_config("default", birth_overlap=birth_overlap)), scene, 10)
-    assert len({s.track_id for s in states}) == tracks
-    assert {s.frame for s in states if s.track_id == 1} == set(range(10))
-
-
 @pytest.mark.parametrize("border_noise, at_border, tracks", [(1.0, True, 2), (10.0, True, 1), (10.0, False, 2)])
 def test_a_cut_off_box_keeps_its_track_through_a_depth_jump_only_with_border_noise(border_noise: float,
                                                                                   at_border: bool, tracks: int):
@@ -179,8 +169,8 @@ def test_unknown_settings_are_refused():
         make_config("default", tentative_max_age=-1)
     with pytest.raises(ValueError, match=r"tentative_max_age \(31\) is above max_age \(30\)"):
         make_config("default", tentative_max_age=31)
-    with pytest.raises(ValueError, match="birth_overlap must lie in 0..1"):
-        make_config("default", birth_overlap=1.5)
+    with pytest.raises(ValueError, match="recent_iou must lie in 0..1"):
+        make_config("default", recent_iou=1.5)
     with pytest.raises(ValueError, match="border_noise must be at least 1"):
         make_config("default", border_noise=0.5)
 
