@@ -18,7 +18,6 @@ class Detections:
     embeddings: np.ndarray | None = None  # (N, D) appearance embedding
     feat3d: np.ndarray | None = None  # (N, D3) the network's 3D feature, when a P3DTrack model made them
     center_error: np.ndarray | None = None  # (N,) the network's own expected L1 error of each centre, metres
-    at_border: np.ndarray | None = None  # (N,) bool: the box reaches the image's left or right edge (cut off)
 
     def __post_init__(self) -> None:
         self.boxes = np.asarray(self.boxes, np.float32).reshape(-1, 4)
@@ -32,7 +31,7 @@ class Detections:
     def subset(self, index: np.ndarray) -> Detections:
         pick = (lambda a: None if a is None else a[index])
         return Detections(self.boxes[index], self.scores[index], self.classes[index], pick(self.centers),
-                          pick(self.embeddings), pick(self.feat3d), pick(self.center_error), pick(self.at_border))
+                          pick(self.embeddings), pick(self.feat3d), pick(self.center_error))
 
 
 @dataclass

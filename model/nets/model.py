@@ -18,8 +18,6 @@ from model.nets.reid import ReIDNet
 from model.nets.rep3d import Rep3D
 from model.types import Detections
 
-BORDER_PX = 2.0  # a box this close to the image's left or right edge is cut off by it (`Detections.at_border`)
-
 
 def gather(maps: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """Values of maps (B,C,h,w) at flat indices (B,K) -> (B,K,C)."""
@@ -163,8 +161,6 @@ class P3DTrackModel(nn.Module):
             error = logvar[0].exp().cpu().numpy()  # the uncertain-L1 loss makes sigma^2 the expected L1 error
         embeddings = self.embed(x[0], boxes).cpu().numpy()
         self.train(was_training)
-        boxes = boxes.cpu().numpy()
-        at_border = (boxes[:, 0] <= BORDER_PX) | (boxes[:, 2] >= width - BORDER_PX)
-        return Detections(boxes, det["scores"].cpu().numpy(), det["classes"].cpu().numpy(),
-                          centers, embeddings, feat3d, error, at_border)
+        return Detections(boxes.cpu().numpy(), det["scores"].cpu().numpy(), det["classes"].cpu().numpy(),
+                          centers, embeddings, feat3d, error)
 

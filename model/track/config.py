@@ -55,11 +55,6 @@ class TrackerConfig:
     init_vel_std: float = 1.0  # prior on a new tracklet's speed, m/frame
     gate_prob: float = 0.95  # motion gate: chi-square quantile of the squared Mahalanobis distance (DeepSORT)
     sim3d_scale: float = 3.0  # squared Mahalanobis distance where the geometric 3D similarity is exp(-1/2)
-    # The measured centre of a box cut off by the image's side border (`Detections.at_border`) counts with
-    # this many times the noise's standard deviation (1: as any other). A monocular network's centre is
-    # worst there, and that is where the full tracker's extra ID switches were (bench/runs.md, "A
-    # twenty-seventh run"). An experiment, in no preset.
-    border_noise: float = 1.0
 
     def __post_init__(self) -> None:
         if self.motion not in ("none", "kf2d", "kf3d"):
@@ -70,8 +65,6 @@ class TrackerConfig:
                 raise ValueError(f"{name} must lie in 0..1, got {getattr(self, name)}")
         if self.low_score > self.high_score:
             raise ValueError(f"low_score ({self.low_score}) is above high_score ({self.high_score})")
-        if self.border_noise < 1.0:
-            raise ValueError(f"border_noise must be at least 1, got {self.border_noise}")
         if self.min_hits < 1:
             raise ValueError(f"min_hits must be at least 1, got {self.min_hits}")
         for name in ("max_age", "tentative_max_age", "lost_gate_hits"):

@@ -28,7 +28,7 @@ class PairGeometry:
 
     d2_3d: np.ndarray | None  # (T, N)
     predicted_cam: np.ndarray | None  # (T, 3), NaN rows for tracklets without a 3D filter
-    spread: np.ndarray | None = None  # (T, N) ln det(innovation cov) - ln det(measurement noise), >= 0
+    spread: np.ndarray | None = None  # (T,) ln det(innovation cov) - ln det(measurement noise), >= 0
     motion_ok: np.ndarray | None = None  # (T, N) bool; None: no motion gate
 
 
@@ -69,7 +69,7 @@ def position_similarity(geometry: PairGeometry, config: TrackerConfig) -> np.nda
     """exp(-(d^2 + spread) / (2 * sim3d_scale)) of every pair, None without 3D (or with the 3D term off)."""
     if not config.use_3d or geometry.d2_3d is None:
         return None
-    return np.exp(-0.5 * (geometry.d2_3d + geometry.spread) / config.sim3d_scale)
+    return np.exp(-0.5 * (geometry.d2_3d + geometry.spread[:, None]) / config.sim3d_scale)
 
 
 def track_appearance_similarity(tracks: list[Tracklet], dets: Detections) -> np.ndarray | None:

@@ -125,15 +125,9 @@ class Tracker:
         expected boxes with the detections'."""
         cfg = self.config
         shape = (len(self.tracks), len(dets))
-        d2, cam, spread, motion_ok = None, None, None, np.ones(shape, bool)
+        d2, cam, motion_ok = None, None, np.ones(shape, bool)
         if centers is not None and self.has3d.any():
             d2 = mahalanobis2(self.kf3d.mean, self.s3d_inv, centers)
-            spread = np.broadcast_to(self.s3d_spread[:, None], shape)  # a view: copied only for border boxes
-            wide = self._widened(dets)
-            if wide is not None:
-                d2[:, wide] = mahalanobis2(self.kf3d.mean, self.s3d_inv_wide, centers[wide])
-                spread = spread.copy()
-                spread[:, wide] = self.s3d_spread_wide[:, None]
             cam = self.pred_cam
             if not self.has3d.all():  # NaN rows: tracklets started without a centre, the 3D term cannot judge
                 d2[~self.has3d] = np.nan
@@ -145,7 +139,7 @@ class Tracker:
         seen = (self.since == 1)[:, None]
         if cfg.recent_iou > 0:
             motion_ok |= seen & (iou >= cfg.recent_iou)
-        geometry = PairGeometry(d2, cam, spread, motion_ok)
+        geometry = PairGeometry(d2, cam, self.s3d_spread if d2 is not None else None, motion_ok)
         scores = self.scorer.scores(self.tracks, dets, geometry, cfg)
         appearance, sim3d = scores.appearance, scores.sim3d
         appearance_ok = np.ones(shape, bool)
@@ -207,7 +201,6 @@ class Tracker:
         self.book[:, 1] += 1
         if not self.tracks:
             self.s3d_inv, self.sbox = np.zeros((0, 3, 3)), np.zeros((0, 4))
-            self.s3d_inv_wide = self.s3d_inv
             return
         self.kf3d.predict(self.q3d)
         if self.box_filter:
@@ -215,23 +208,11 @@ class Tracker:
             self.sbox = self.kfbox.innovation_var()
         self.pred_cam = _to_camera(self.kf3d.mean, pose)
         noise, log_det_r = self._noise(self.pred_cam, pose)
-        self.s3d_inv, self.s3d_spread = self._innovation(noise, log_det_r, 1.0)
-        if self.config.border_noise > 1:
-            self.s3d_inv_wide, self.s3d_spread_wide = self._innovation(noise, log_det_r, self.config.border_noise**2)
-
-    def _innovation(self, noise: np.ndarray, log_det_r: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
-        """Inverses (T, 3, 3) of the innovation covariances P + scale R, and how much wider than scale R
-        they are (the log determinants' difference, for the 3D similarity)."""
-        s3d = self.kf3d.cov + scale * noise
+        s3d = self.kf3d.cov + noise
         if not self.has3d.all():
             s3d[~self.has3d] = np.eye(3)  # rows without a centre yet: never read, kept invertible
-        return np.linalg.inv(s3d), np.log(np.linalg.det(s3d)) - log_det_r - 3 * np.log(scale)
-
-    def _widened(self, dets: Detections) -> np.ndarray | None:
-        """Which detections' centres count with `border_noise` times the noise; None when none do."""
-        if self.config.border_noise == 1 or dets.at_border is None or not dets.at_border.any():
-            return None
-        return dets.at_border
+        self.s3d_inv = np.linalg.inv(s3d)
+        self.s3d_spread = np.log(np.linalg.det(s3d)) - log_det_r
 
     def _associate(self, dets: Detections, centers: np.ndarray | None, pose: np.ndarray | None
                    ) -> tuple[list[tuple[int, int]], np.ndarray]:
@@ -295,10 +276,7 @@ class Tracker:
                 self.kf3d.P[fresh] = self._prior(dets, fresh_cols, world_from_camera)
                 self.book[fresh, 0] = 1
                 rows, cols = rows[seen], cols[seen]
-            s_inv, wide = self.s3d_inv[rows], self._widened(dets)
-            if wide is not None:
-                s_inv = np.where(wide[cols, None, None], self.s3d_inv_wide[rows], s_inv)
-            self.kf3d.update(rows, centers[cols], s_inv)
+            self.kf3d.update(rows, centers[cols], self.s3d_inv[rows])
         self._start(dets, new, centers, world_from_camera)
         alive = self.since <= np.where(self.confirmed, cfg.max_age, cfg.tentative_max_age)
         if not alive.all():
@@ -313,9 +291,6 @@ class Tracker:
         """Covariances (M, 6, 6) of new 3D filters: the centre's measurement noise, an unknown speed."""
         P = np.zeros((len(index), 6, 6))
         P[:, :3, :3] = self._noise(dets.centers[index].astype(np.float64), pose)[0]
-        wide = self._widened(dets)
-        if wide is not None:
-            P[:, :3, :3] *= np.where(wide[index], self.config.border_noise**2, 1.0)[:, None, None]
         P[:, 3:, 3:] = np.eye(3) * self.config.init_vel_std**2
         return P
 

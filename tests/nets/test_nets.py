@@ -98,7 +98,6 @@ def test_detect_returns_detections_with_3d_and_features() -> None:
     assert dets.boxes.shape == (len(dets), 4) and dets.centers.shape == (len(dets), 3)
     assert dets.embeddings.shape == (len(dets), cfg.reid_dim) and dets.feat3d.shape == (len(dets), cfg.feat3d_dim)
     assert (dets.boxes[:, 0::2] <= 100).all() and (dets.boxes[:, 1::2] <= 50).all() and (dets.boxes >= 0).all()
-    np.testing.assert_array_equal(dets.at_border, (dets.boxes[:, 0] <= 2) | (dets.boxes[:, 2] >= 98))
     np.testing.assert_allclose(np.linalg.norm(dets.embeddings, axis=1), 1.0, rtol=1e-5)
     np.testing.assert_allclose(encode_3d(model, dets.centers), dets.feat3d, rtol=1e-5, atol=1e-6)
     assert model.training  # detect restores the mode it found

@@ -142,20 +142,6 @@ def test_every_ablation_runs(ablation: str):
     assert len({s.track_id for s in states}) >= 2 and len(states) >= 20
 
 
-@pytest.mark.parametrize("border_noise, at_border, tracks", [(1.0, True, 2), (10.0, True, 1), (10.0, False, 2)])
-def test_a_cut_off_box_keeps_its_track_through_a_depth_jump_only_with_border_noise(border_noise: float,
-                                                                                  at_border: bool, tracks: int):
-    """A car cut off by the image's left edge, unseen in frame 6, comes back with its centre 4 m further
-    away (a monocular centre of a truncated box): outside the 3D gate, so it starts a new track, unless
-    the box is flagged as cut off and `border_noise` widens its centre's noise."""
-    scene = {}
-    for f in [*range(6), *range(7, 10)]:
-        scene[f] = dets([[0, 170, 60, 230]], centers=[[-4, 0, 15.0 if f < 6 else 19.0]])
-        scene[f].at_border = np.array([at_border])
-    states, _ = track_sequence(Tracker(make_config("default", border_noise=border_noise)), scene, 10)
-    assert len({s.track_id for s in states}) == tracks
-
-
 def test_unknown_settings_are_refused():
     with pytest.raises(ValueError, match="alhpa"):
         make_config("default", alhpa=0.3)
@@ -171,8 +157,6 @@ def test_unknown_settings_are_refused():
         make_config("default", tentative_max_age=31)
     with pytest.raises(ValueError, match="recent_iou must lie in 0..1"):
         make_config("default", recent_iou=1.5)
-    with pytest.raises(ValueError, match="border_noise must be at least 1"):
-        make_config("default", border_noise=0.5)
 
 
 @pytest.fixture(scope="module")
