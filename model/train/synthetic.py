@@ -115,10 +115,11 @@ class SyntheticRecipe:
                 return ",".join(map(text, value))
             return value if isinstance(value, str) else json.dumps(value)
 
-        own = SyntheticRecipe().train
+        own = SyntheticRecipe()
         changed = [f"{key}={text(value)}" for key, value in self.train.items()
-                   if key != "seed" and json.dumps(value) != json.dumps(own.get(key))]
-        return RECIPE_COMMAND.format(out=out, labels=self.labels, seed=self.train.get("seed", 0)) + "".join(
+                   if key != "seed" and json.dumps(value) != json.dumps(own.train.get(key))]
+        clips = f" --train-clips {self.train_clips}" if self.train_clips != own.train_clips else ""
+        return RECIPE_COMMAND.format(out=out, labels=self.labels, seed=self.train.get("seed", 0)) + clips + "".join(
             f" --set {item}" for item in changed)
 
     def all_clips(self) -> list[str]:
@@ -357,12 +358,17 @@ if __name__ == "__main__":
                         help="3D supervision: SfM pseudo labels (the method) or the true centres (an upper bound)")
     parser.add_argument("--train-seed", type=int, default=0,
                         help="seed of the network's initialisation and batches (another training run of the same data)")
+    parser.add_argument("--train-clips", type=int, default=SyntheticRecipe.train_clips,
+                        help="training clips (seeds 100 on; the same epochs, so more steps): 64 made a far better "
+                             "network at one draw, at twice the time (bench/runs.md, \"A twenty-eighth run\")")
     parser.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE",
                         help="a training option over the recipe's, e.g. w_depth=0.02 or depth_stages=det,3drl,assoc "
                              "(TrainConfig's names; repeatable): an experiment, recorded in metrics.json")
     parser.add_argument("--no-eval", action="store_true", help="stop after training")
     args = parser.parse_args()
-    recipe = SyntheticRecipe(labels=args.labels)
+    if args.train_clips < 1:
+        parser.error(f"--train-clips must be at least 1, got {args.train_clips}")
+    recipe = SyntheticRecipe(train_clips=args.train_clips, labels=args.labels)
     recipe.train["seed"] = args.train_seed
     try:
         recipe.set_training(args.assignments)

@@ -96,6 +96,8 @@ def test_training_options_over_the_recipe_are_checked_and_recorded_in_its_comman
     again.set_training(command.split(" --set ")[1:])
     assert again == recipe
     assert SyntheticRecipe().command(tmp_path).endswith("--train-seed 0")
+    assert dataclasses.replace(recipe, train_clips=64).command(tmp_path) == command.replace(
+        "--train-seed 0", "--train-seed 0 --train-clips 64")
     with pytest.raises(ValueError, match="w_dept"):
         recipe.set_training(["w_dept=1"])
     with pytest.raises(ValueError, match="training option w_depth"):
@@ -104,4 +106,7 @@ def test_training_options_over_the_recipe_are_checked_and_recorded_in_its_comman
     cli = subprocess.run([sys.executable, "-m", "model.train.synthetic", "--out", str(tmp_path / "x"),
                           "--set", "epochs_det=two"], check=False, capture_output=True, text=True)
     assert cli.returncode == 2 and "training option epochs_det: expected int" in cli.stderr
+    cli = subprocess.run([sys.executable, "-m", "model.train.synthetic", "--out", str(tmp_path / "x"),
+                          "--train-clips", "0"], check=False, capture_output=True, text=True)
+    assert cli.returncode == 2 and "--train-clips must be at least 1, got 0" in cli.stderr
     assert not (tmp_path / "x").exists()
