@@ -311,9 +311,12 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
 
     timed("synthesise", synthesise)
     pseudo = timed("pseudolabel", pseudolabel)
-    if "pseudolabel" in ran and recipe.labels == "sfm":  # new labels: a network trained on other ones is stale
+    # New clips (`--train-clips` over an earlier run) make every network stale, the baseline's too; new SfM
+    # labels only the network that learns from them.
+    relabelled = "pseudolabel" in ran and recipe.labels == "sfm"
+    for folder in ["train", "train-baseline"] if "synthesise" in ran else ["train"] if relabelled else []:
         for stale in ("model.pt", "checkpoint.pt"):
-            (out / "train" / stale).unlink(missing_ok=True)
+            (out / folder / stale).unlink(missing_ok=True)
     trained = timed("train", train_network)
     if "train" in ran:  # a new network: the ablation network made from the old one is stale
         for stale in ("model.pt", "checkpoint.pt"):

@@ -76,6 +76,13 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
     assert relabelled["training"]["steps"] == 8 and "pseudolabel" in relabelled["seconds"]
     assert "heldout" not in relabelled  # the evaluation of the network trained on the old labels is dropped
 
+    # more training clips over the same folder: a new clip, so every network is trained again
+    stamp, no3d_stamp = ((tmp_path / f / "model.pt").stat().st_mtime_ns for f in ("train", "train-no3d"))
+    more = main(tmp_path, dataclasses.replace(recipe, train_clips=2), evaluate=False)
+    assert " --train-clips 2 --set " in more["command"] and (tmp_path / "clips" / "0002").is_dir()
+    assert all((tmp_path / f / "model.pt").stat().st_mtime_ns != old
+               for f, old in (("train", stamp), ("train-no3d", no3d_stamp), ("train-baseline", plain_stamp)))
+
     # Table 4's upper bound: every object's true centre
     truth_file = label_file(tmp_path, dataclasses.replace(recipe, labels="truth"), "0000")
     seq = load_sequence(clip_root(tmp_path, "0000"), "0000", require_labels=True)
