@@ -311,16 +311,19 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
 
     timed("synthesise", synthesise)
     pseudo = timed("pseudolabel", pseudolabel)
-    # New clips (`--train-clips` over an earlier run) make every network stale, the baseline's too; new SfM
-    # labels only the network that learns from them.
-    relabelled = "pseudolabel" in ran and recipe.labels == "sfm"
-    for folder in ["train", "train-baseline"] if "synthesise" in ran else ["train"] if relabelled else []:
-        for stale in ("model.pt", "checkpoint.pt"):
-            (out / folder / stale).unlink(missing_ok=True)
+    def discard(*folders: str) -> None:
+        """Drop networks made from what a stage has just made again, so that they are trained again."""
+        for folder in folders:
+            for stale in ("model.pt", "checkpoint.pt"):
+                (out / folder / stale).unlink(missing_ok=True)
+
+    if "synthesise" in ran:  # new clips (`--train-clips` over an earlier run): every network is stale
+        discard("train", "train-baseline")
+    elif "pseudolabel" in ran and recipe.labels == "sfm":  # new labels: only the network that learns them
+        discard("train")
     trained = timed("train", train_network)
     if "train" in ran:  # a new network: the ablation network made from the old one is stale
-        for stale in ("model.pt", "checkpoint.pt"):
-            (out / "train-no3d" / stale).unlink(missing_ok=True)
+        discard("train-no3d")
     ablation = timed("train_no3d", train_gnn_without_3d)
     # The baseline network learns no 3D label, so the SfM and truth recipes would train the same one: truth skips it.
     baseline = timed("train_baseline", train_baseline_network) if recipe.labels == "sfm" else None
