@@ -19,7 +19,7 @@ from model.nets.config import NetConfig
 from model.nets.model import P3DTrackModel
 
 FORMAT = "p3dtrack-checkpoint"
-FORMAT_VERSION = 2  # 2: the 3DRL takes the camera (version 1's 3D head read no intrinsics)
+FORMAT_VERSION = 3  # 3: the 3DRL's depth is the depth head's (2: from the box height; 1: no intrinsics)
 # torch.load on a file that is not a checkpoint raises whatever its unpickler hits first (KeyError for text,
 # UnpicklingError, RuntimeError for a broken zip, EOFError, ...): every one means "not a checkpoint".
 UNREADABLE = (RuntimeError, EOFError, OSError, ValueError, KeyError, IndexError, TypeError, AttributeError,

@@ -31,6 +31,18 @@ def cell_points(index: torch.Tensor, width: int) -> torch.Tensor:
     return torch.stack([index % width, index // width], -1).float()
 
 
+# The depth head's map is the log depth that a camera of this focal length (KITTI's, in pixels) would see: an
+# object looks as large at depth z through focal length f as at z * DEPTH_FOCAL / f through this one, so a
+# resized image or another camera gets the depth its own focal length implies.
+DEPTH_FOCAL = 721.5
+
+
+def head_log_depth(out: dict[str, torch.Tensor], index: torch.Tensor, focal_y: torch.Tensor) -> torch.Tensor:
+    """log z (B,K), metres, of the depth head at flat feature-map indices (B,K), through cameras of vertical
+    focal length focal_y (B,1) in input pixels."""
+    return gather(out["depth"], index)[..., 0].float().clamp(max=8.0) + torch.log(focal_y.float() / DEPTH_FOCAL)
+
+
 def ltrb_to_boxes(points: torch.Tensor, log_ltrb: torch.Tensor, stride: int) -> torch.Tensor:
     """Boxes (..., 4) in input pixels from centre points (..., 2) in pixels and log distances in cells."""
     d = log_ltrb.clamp(max=8.0).exp() * stride
@@ -79,7 +91,8 @@ class P3DTrackModel(nn.Module):
         ray = (points - camera[..., 2:]) / focal
         position = (points - extent[..., :2]) / (extent[..., 2:] - extent[..., :2])
         log_extent = gather(out["ltrb"], index).float() + math.log(self.config.stride) - focal.log().repeat(1, 1, 2)
-        return self.rep3d(gather(feat, index), *(x.to(feat.dtype) for x in (ray, position, log_extent)))
+        return self.rep3d(gather(feat, index), *(x.to(feat.dtype) for x in (ray, position, log_extent)),
+                          head_log_depth(out, index, camera[..., 1]))
 
     def image_geometry(self, K: np.ndarray | None, width: int, height: int) -> tuple[torch.Tensor, torch.Tensor]:
         """`centers_at`'s camera and extent (1,4) of a (width x height) image on the input: the camera from its

@@ -41,8 +41,8 @@ class TrainConfig:
     w_box: float = 1.0
     w_offset: float = 0.2
     w_depth: float = 0.1
-    # The stages whose loss includes the depth head's. Inference never reads that head: it teaches the shared
-    # backbone depth for 3DRL. Left out of "det", the detector trains as a network without 3D does.
+    # The stages whose loss includes the depth head's, the 3DRL's starting depth (it learns from this loss
+    # alone). Left out of "det", the detector trains as a network without 3D does.
     depth_stages: tuple[str, ...] = DETECTOR_STAGES
     w_3d: float = 1.0
     w_assoc: float = 0.5

@@ -7,7 +7,7 @@ from torch import nn
 from torchvision.ops import generalized_box_iou_loss
 
 from model.nets.association import object_features
-from model.nets.model import P3DTrackModel, cell_points, gather, ltrb_to_boxes
+from model.nets.model import P3DTrackModel, cell_points, gather, head_log_depth, ltrb_to_boxes
 from model.train.config import TrainConfig
 
 
@@ -63,7 +63,7 @@ class P3DTrackLoss(nn.Module):
         parts["box"] = (giou.reshape(mask.shape) * mask).sum() / nobj
         parts["offset"] = ((gather(out["offset"], ind).float() - batch["offset"]).abs().sum(-1) * mask).sum() / nobj
         c3d_mask = batch["c3d_mask"].float()
-        depth = gather(out["depth"], ind)[..., 0].float().clamp(max=8.0).exp()
+        depth = head_log_depth(out, ind, batch["camera"][:, 1:2]).exp()
         parts["depth"] = uncertain_l1(depth, batch["c3d"][..., 2], gather(out["depth_logvar"], ind)[..., 0], c3d_mask)
         weights = {"heatmap": cfg.w_heatmap, "box": cfg.w_box, "offset": cfg.w_offset,
                    "depth": cfg.w_depth if stage in cfg.depth_stages else 0.0}

@@ -7,15 +7,15 @@ from pathlib import Path
 import typer
 
 EXPECTED_QUALITY = (
-    "What to expect at this budget (6-13 minutes on 2 CPU cores, the narrow network trained from\n"
+    "What to expect at this budget (5-13 minutes on 2 CPU cores, the narrow network trained from\n"
     "scratch on 4 clips of 40 frames): on the held-out clip HOTA about 0.35-0.4, MOTA about 0.3-0.4,\n"
-    "IDF1 about 0.5 (measured over seven runs: 0.35-0.39 / 0.32-0.42 / 0.50-0.54, 9-14 ID switches) and 3D\n"
-    "centres at AbsRel about 0.15-0.17 (delta<1.25 0.70-0.73). The SfM labeller covers about a third of\n"
+    "IDF1 about 0.5 (measured over eight runs: 0.35-0.39 / 0.32-0.42 / 0.50-0.54, 5-14 ID switches) and 3D\n"
+    "centres at AbsRel about 0.15 (delta<1.25 0.70-0.79). The SfM labeller covers about a third of\n"
     "the tracks at this resolution. The `small` network of `make checkpoint` (about 100 minutes on 2\n"
-    "cores) reaches HOTA 0.67-0.69 on held-out clips. Its 3D association gains IDF1 over the same\n"
-    "detections linked without 3D at both training seeds measured (+1.0 held out, +1.8 on validation\n"
-    "clips; the paper: +1.6) with fewer ID switches, but little MOTA (+0.3; the paper: +1.1); against\n"
-    "the baseline network trained without 3D, MOTA is level and IDF1 +0.9 held out: see bench/README.md."
+    "cores) reaches HOTA 0.67-0.70 on held-out clips. Its 3D association gains IDF1 over the same\n"
+    "detections linked without 3D at three training seeds (+1.5 to +2.2 on 12 held-out clips; the\n"
+    "paper: +1.6) with fewer ID switches, but little MOTA (+0.3; the paper: +1.1), and its 3D centres\n"
+    "beat the paper's SfM labels at two of the three (AbsRel 0.066-0.072 against 0.082): see bench/README.md."
 )
 
 

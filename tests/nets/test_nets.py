@@ -10,6 +10,7 @@ import torch.nn.functional as F
 from model.nets import NetConfig, P3DTrackModel
 from model.nets.association import ObjectFeatures, association_scores, encode_3d
 from model.nets.gnn import CrossFrameGNN
+from model.nets.model import DEPTH_FOCAL
 from model.types import Detections
 
 
@@ -60,9 +61,10 @@ def test_tiny_forward_shapes() -> None:
 
 
 def test_3drl_centres_lie_on_the_camera_ray_and_ignore_the_image_scale() -> None:
-    """Untrained (the MLP's last layer is zero), a centre is on the ray of its 2D centre, at the depth where a
-    1.5 m tall object spans its box; resized (camera, points and boxes scaled, the image shifted on the
-    canvas), a trained one's centres stay where they are, as the training's random resize needs."""
+    """Untrained (the MLP's last layer is zero), a centre is on the ray of its 2D centre, at the depth head's
+    depth for its camera's focal length; resized (camera, points and boxes scaled, the image shifted on the
+    canvas, the depth map as near as the objects look), a trained one's centres stay where they are, as the
+    training's random resize needs."""
     torch.manual_seed(0)
     model = P3DTrackModel(NetConfig.tiny()).eval()
     with torch.no_grad():
@@ -74,20 +76,33 @@ def test_3drl_centres_lie_on_the_camera_ray_and_ignore_the_image_scale() -> None
         c = model.centers_at(out, index, points, camera, extent)[0][0].numpy()
     np.testing.assert_allclose(np.stack([180 * c[:, 0] / c[:, 2] + 96, 170 * c[:, 1] / c[:, 2] + 30], 1),
                                points[0].numpy(), atol=1e-3)
-    ltrb = out["ltrb"].reshape(4, -1)[:, index[0]].exp().numpy() * NetConfig.stride
-    np.testing.assert_allclose(c[:, 2], 170 * 1.5 / (ltrb[1] + ltrb[3]), rtol=1e-4)
+    np.testing.assert_allclose(c[:, 2], out["depth"].reshape(-1)[index[0]].exp().numpy() * 170 / DEPTH_FOCAL,
+                               rtol=1e-4)
 
     torch.nn.init.normal_(model.rep3d.mlp[-1].weight, std=0.1)
     scale, shift = 1.5, torch.tensor([7.0, 3.0])
     with torch.no_grad():
         before = model.centers_at(out, index, points, camera, extent)
-        after = model.centers_at({**out, "ltrb": out["ltrb"] + np.log(scale)}, index, points * scale + shift,
+        after = model.centers_at({**out, "ltrb": out["ltrb"] + np.log(scale), "depth": out["depth"] - np.log(scale)},
+                                 index, points * scale + shift,
                                  camera * scale + torch.cat([torch.zeros(2), shift]),
                                  extent * scale + shift.repeat(2))
     np.testing.assert_allclose(after[0].numpy(), before[0].numpy(), rtol=1e-4)
     np.testing.assert_allclose(after[1].numpy(), before[1].numpy(), rtol=1e-4, atol=1e-5)
     assert not np.allclose(before[0].numpy(), c, rtol=1e-2)  # the randomised layer moved the centres
 
+
+
+def test_3d_loss_leaves_the_depth_head_to_its_own_loss() -> None:
+    """The 3DRL reads the depth head detached: L3D through it made the truncated cars' depth worse (bench/runs.md,
+    "A twenty-ninth run"), so the head learns from the depth loss alone and the MLP's correction from L3D."""
+    model = P3DTrackModel(NetConfig.tiny())
+    out = model(torch.randn(1, 3, 64, 192))
+    camera, extent = model.image_geometry(None, 192, 64)
+    centers, _ = model.centers_at(out, torch.tensor([[0, 5, 700]]), torch.rand(1, 3, 2) * 60, camera, extent)
+    centers[..., 2].sum().backward()
+    assert all(p.grad is None for p in model.heads.depth.parameters())
+    assert model.rep3d.mlp[-1].bias.grad[2] != 0
 
 def test_detect_returns_detections_with_3d_and_features() -> None:
     cfg = NetConfig.tiny(score_threshold=0.0, max_detections=7)

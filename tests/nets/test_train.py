@@ -160,11 +160,11 @@ def test_bad_checkpoints_give_clear_errors(tmp_path: Path) -> None:
     torch.save(payload, tmp_path / "future.pt")
     with pytest.raises(FormatError, match="version 99"):
         load_model(tmp_path / "future.pt")
-    payload["version"] = 1  # the 3DRL before it took the camera
+    payload["version"] = 2  # the 3DRL before its depth came from the depth head
     torch.save(payload, tmp_path / "old.pt")
-    with pytest.raises(FormatError, match="version 1, this code reads 2"):
+    with pytest.raises(FormatError, match="version 2, this code reads 3"):
         load_model(tmp_path / "old.pt")
-    payload["version"] = 2
+    payload["version"] = 3
     payload["model"]["heads.hm.4.weight"] = torch.zeros(9, 16, 1, 1)
     del payload["model"]["heads.hm.4.bias"]
     torch.save(payload, tmp_path / "mismatch.pt")
