@@ -8,7 +8,7 @@ association only; tracker preset `kitti-mono`). Scored with TrackEval's Kitti2DB
 
     .venv/bin/python bench/learned_tracking.py [--checkpoint checkpoints/kitti-like/train/model.pt]
         [--compare NAME=CKPT ...] [--rows baseline +3d ...] [--clips 4] [--frames 100] [--backfill] [--fill-gaps N]
-        [--per-clip] [--threads 2]
+        [--per-clip] [--threads N]
 
 The rows with the GNN but no 3D ("+gnn", "2d_feature_*") take their association from the network
 the recipe trains without 3D on the same frozen detector and ReID (`train-no3d/model.pt` beside the
@@ -85,11 +85,12 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--seed", type=int, default=500)
     parser.add_argument("--work", type=Path, default=Path("bench/out/learned_tracking"))
-    parser.add_argument("--threads", type=int, default=2,
-                        help="torch CPU threads; 1 for each of two runs side by side (on 2 cores, two runs at 2 "
-                             "threads took 19 min each, at 1 thread under 2 min)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch CPU threads (default: torch's own count, which follows OMP_NUM_THREADS, so "
+                             "`OMP_NUM_THREADS=1 make bench` reaches it); 1 for each of two runs side by side (on 2 "
+                             "cores, two runs at 2 threads took 19 min each, at 1 thread under 2 min)")
     args = parser.parse_args()
-    if args.threads < 1:
+    if args.threads is not None and args.threads < 1:
         parser.error(f"--threads must be at least 1, got {args.threads}")
     if not args.checkpoint.is_file():
         sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about 100 minutes on 2 CPU cores)")
@@ -103,7 +104,8 @@ def main() -> None:
     import torch
     from tabulate import tabulate
 
-    torch.set_num_threads(args.threads)
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
 
     def load(path: Path) -> P3DTrackModel:
         model = load_model(path)
