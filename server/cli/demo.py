@@ -12,10 +12,11 @@ EXPECTED_QUALITY = (
     "IDF1 about 0.5 (measured over eight runs: 0.35-0.39 / 0.32-0.42 / 0.50-0.54, 5-14 ID switches) and 3D\n"
     "centres at AbsRel about 0.15 (delta<1.25 0.70-0.79). The SfM labeller covers about a third of\n"
     "the tracks at this resolution. The `small` network of `make checkpoint` (about 100 minutes on 2\n"
-    "cores) reaches HOTA 0.67-0.70 on held-out clips. Its 3D association gains IDF1 over the same\n"
-    "detections linked without 3D at three training seeds (+1.5 to +2.2 on 12 held-out clips; the\n"
-    "paper: +1.6) with fewer ID switches, but little MOTA (+0.3; the paper: +1.1), and its 3D centres\n"
-    "beat the paper's SfM labels at two of the three (AbsRel 0.066-0.072 against 0.082): see bench/README.md."
+    "cores) reaches HOTA 0.66-0.69 on held-out clips. Its 3D association gains IDF1 over the same\n"
+    "detections linked without 3D at six training seeds (+1.7 on average on 12 held-out clips, +0.1 to\n"
+    "+3.0; +1.1 on 24 more; the paper: +1.6) with fewer ID switches, but little MOTA (+0.4; the paper:\n"
+    "+1.1), and its 3D centres beat the paper's SfM labels at four of the six (AbsRel 0.066-0.078\n"
+    "against 0.082): see bench/README.md."
 )
 
 

@@ -92,7 +92,6 @@ def test_3drl_centres_lie_on_the_camera_ray_and_ignore_the_image_scale() -> None
     assert not np.allclose(before[0].numpy(), c, rtol=1e-2)  # the randomised layer moved the centres
 
 
-
 def test_3d_loss_leaves_the_depth_head_to_its_own_loss() -> None:
     """The 3DRL reads the depth head detached: L3D through it made the truncated cars' depth worse (bench/runs.md,
     "A twenty-ninth run"), so the head learns from the depth loss alone and the MLP's correction from L3D."""
@@ -103,6 +102,7 @@ def test_3d_loss_leaves_the_depth_head_to_its_own_loss() -> None:
     centers[..., 2].sum().backward()
     assert all(p.grad is None for p in model.heads.depth.parameters())
     assert model.rep3d.mlp[-1].bias.grad[2] != 0
+
 
 def test_detect_returns_detections_with_3d_and_features() -> None:
     cfg = NetConfig.tiny(score_threshold=0.0, max_detections=7)
