@@ -29,8 +29,10 @@ def test_tiny_training_lowers_every_loss(tiny_kitti: tuple[Path, Path], tmp_path
     root, pseudo = tiny_kitti
     net = NetConfig.tiny()
     clip = clip_from_kitti(root, "0000", net.classes, pseudo)
+    # The recipe's learning rate: at 3e-3 five steps overshot L3D on the AMD AVX2 host's kernels (11.7 -> 74.2 at
+    # seed 1, 11.6 -> 28.9 at seed 3), where 1e-3 lowers every loss at seeds 1-4.
     cfg = TrainConfig.tiny(stages=("reid", "det", "3drl", "assoc"), max_steps=5, batch_size=3, flip_p=0.0,
-                           lr=3e-3, reid_lr=3e-3, warmup_iters=1, seed=1, pair_gap=1)
+                           lr=1e-3, reid_lr=1e-3, warmup_iters=1, seed=1, pair_gap=1)
     batch = collate([FrameDataset([clip], cfg, net, pairs=True)[i] for i in range(3)])
     torch.manual_seed(cfg.seed)
     before_model = P3DTrackModel(net)
