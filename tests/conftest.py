@@ -44,6 +44,16 @@ PG_ADMIN_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
 FINAL = ("succeeded", "failed", "cancelled")
 
 
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """The host kind ends every run's log (`-q` too): training tests pass on one kind of CPU and fail on
+    another (their kernels differ; bench/runs.md, "A thirty-first run"), and a log should say which ran it."""
+    from model.train.synthetic import environment
+
+    env = environment()
+    terminalreporter.write_line(f"host: {env['cpu']} ({env['cpu_id']}, cache {env['cpu_cache']}), torch CPU "
+                                f"capability {env['torch_cpu_capability']}, {os.cpu_count()} cores")
+
+
 def service_missing(name: str, error: Exception) -> None:
     """Skip (developer machine without the service) or fail (CI promised it) with a clear reason."""
     message = f"{name} is not reachable ({type(error).__name__}: {error})"
