@@ -7,6 +7,7 @@ and nothing noticed; these checks read the files as GitHub's renderer would, wit
 
 from __future__ import annotations
 
+import functools
 import re
 from pathlib import Path
 
@@ -17,6 +18,7 @@ DOCS = sorted([ROOT / "README.md", *(ROOT / "docs").glob("*.md"), *(ROOT / "benc
 SEPARATOR = re.compile(r"^\s*\|?\s*:?-{3,}:?\s*(\|\s*:?-{3,}:?\s*)*\|?\s*$")
 LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)\)")
 CODE_SPAN = re.compile(r"`[^`]*`")
+FOLDED = re.compile(r"\S\s+#{2,6} \S|\|\s*:?-{3,}:?\s*\|")  # a heading or a separator after other text
 
 
 def prose_lines(path: Path) -> list[tuple[int, str]]:
@@ -44,9 +46,9 @@ def table_errors(path: Path, root: Path = ROOT) -> list[str]:
         if not SEPARATOR.match(line) or "|" not in line:
             continue
         header_number, header = lines[at - 1]
-        width = cells(header)
-        if cells(line) != width:
-            errors.append(f"{path.relative_to(root)}:{number}: separator has {cells(line)} columns, header {width}")
+        width, separator = cells(header), cells(line)
+        if separator != width:
+            errors.append(f"{path.relative_to(root)}:{number}: separator has {separator} columns, header {width}")
         for row_number, row in lines[at + 1:]:
             if "|" not in row or not row.strip():
                 break
@@ -54,9 +56,6 @@ def table_errors(path: Path, root: Path = ROOT) -> list[str]:
                 errors.append(f"{path.relative_to(root)}:{row_number}: row has {cells(row)} columns, "
                               f"the header at line {header_number} {width}")
     return errors
-
-
-FOLDED = re.compile(r"\S\s+#{2,6} \S|\|\s*:?-{3,}:?\s*\|")
 
 
 def folded_errors(path: Path, root: Path = ROOT) -> list[str]:
@@ -72,8 +71,10 @@ def slug(heading: str) -> str:
     return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
 
 
-def anchors(path: Path) -> set[str]:
-    """Every heading's anchor; a repeated heading's later copies get -1, -2, ... as on GitHub."""
+@functools.cache
+def anchors(path: Path) -> frozenset[str]:
+    """Every heading's anchor; a repeated heading's later copies get -1, -2, ... as on GitHub (read once per
+    file, however many links name it)."""
     names: set[str] = set()
     counts: dict[str, int] = {}
     for _, line in prose_lines(path):
@@ -81,7 +82,7 @@ def anchors(path: Path) -> set[str]:
             base = slug(line)
             names.add(f"{base}-{counts[base]}" if base in counts else base)
             counts[base] = counts.get(base, 0) + 1
-    return names
+    return frozenset(names)
 
 
 def link_errors(path: Path, root: Path = ROOT) -> list[str]:
