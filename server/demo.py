@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import httpx
+import httpx2
 
 # Folders of a KITTI split that the service ingests (the synthetic extras stay on disk).
 KITTI_PARTS = ("image_02/{seq}", "label_02/{seq}.txt", "calib/{seq}.txt", "poses/{seq}.txt", "oxts/{seq}.txt")
@@ -57,10 +57,10 @@ class JobError(RuntimeError):
 class ServiceClient:
     """The handful of API calls the loop makes, with the service's error text kept on failure."""
 
-    def __init__(self, http: httpx.Client):
+    def __init__(self, http: httpx2.Client):
         self.http = http
 
-    def _check(self, response: httpx.Response) -> Any:
+    def _check(self, response: httpx2.Response) -> Any:
         if response.is_error:
             raise RuntimeError(f"{response.request.method} {response.request.url.path} -> {response.status_code}: "
                                f"{response.text[:2000]}")

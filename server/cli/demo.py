@@ -38,7 +38,7 @@ def register(app: typer.Typer) -> None:
         import threading
         import time
 
-        import httpx
+        import httpx2
         import uvicorn
         from tqdm import tqdm
 
@@ -90,7 +90,7 @@ def register(app: typer.Typer) -> None:
         config = LoopConfig(train_clips=train_clips, frames=frames, net=net)
         config.train_overrides["max_steps"] = steps
         started = time.perf_counter()
-        with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {key}"}, timeout=600) as http:
+        with httpx2.Client(base_url=base, headers={"Authorization": f"Bearer {key}"}, timeout=600) as http:
             result = run_loop(ServiceClient(http), workdir, config, typer.echo, on_progress)
             scene = workdir / f"run{result.run_id}-3d.html"
             response = http.get(f"/v1/viewer/runs/{result.run_id}/scene.html")

@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import httpx
+import httpx2
 import pytest
 import yaml
 from typer.testing import CliRunner, Result
@@ -98,22 +98,22 @@ def test_serve_is_one_process_with_api_and_jobs(cli_env: dict[str, str], tiny_vi
         while True:
             assert server.poll() is None, log.read_text()
             try:
-                if httpx.get(f"{base}/health").status_code == 200:
+                if httpx2.get(f"{base}/health").status_code == 200:
                     break
-            except httpx.TransportError:
+            except httpx2.TransportError:
                 pass
             assert time.monotonic() < deadline, log.read_text()
             time.sleep(0.3)
         headers = {"Authorization": f"Bearer {_run(['team', 'create', 'served'], cli_env).stdout.strip()}"}
         with open(tiny_video(tmp_path / "v.mp4", frames=3), "rb") as handle:
-            clip = httpx.post(f"{base}/v1/clips", headers=headers, files={"file": ("v.mp4", handle)}).json()
-        job = httpx.post(f"{base}/v1/jobs", headers=headers, json={"kind": "probe", "params": {"clip_id": clip["id"]}})
+            clip = httpx2.post(f"{base}/v1/clips", headers=headers, files={"file": ("v.mp4", handle)}).json()
+        job = httpx2.post(f"{base}/v1/jobs", headers=headers, json={"kind": "probe", "params": {"clip_id": clip["id"]}})
         job_id = job.json()["id"]
-        while (state := httpx.get(f"{base}/v1/jobs/{job_id}", headers=headers).json()["state"]) in ("queued", "running"):
+        while (state := httpx2.get(f"{base}/v1/jobs/{job_id}", headers=headers).json()["state"]) in ("queued", "running"):
             assert time.monotonic() < deadline + 60
             time.sleep(0.2)
         assert state == "succeeded"
-        assert httpx.get(f"{base}/openapi.json").json()["info"]["title"] == "P3DTrack service"
+        assert httpx2.get(f"{base}/openapi.json").json()["info"]["title"] == "P3DTrack service"
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(30)

@@ -7,14 +7,14 @@ import json
 import zipfile
 from pathlib import Path
 
-import httpx
+import httpx2
 import numpy as np
 from fastapi.testclient import TestClient
 
 from model.formats import kitti, mot
 
 
-def _upload(client: TestClient, headers: dict, path: Path, **form: str) -> httpx.Response:
+def _upload(client: TestClient, headers: dict, path: Path, **form: str) -> httpx2.Response:
     with open(path, "rb") as handle:
         return client.post("/v1/clips", headers=headers, files={"file": (path.name, handle)}, data=form)
 

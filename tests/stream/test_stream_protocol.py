@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import httpx
+import httpx2
 import numpy as np
 import pytest
 
@@ -40,9 +40,9 @@ def test_queue_ms_is_appended_to_the_tracks_json() -> None:
 
 
 def test_the_protocol_is_published(service) -> None:
-    spec = httpx.get(service.url.replace("ws://", "http://") + "/openapi.json").json()
+    spec = httpx2.get(service.url.replace("ws://", "http://") + "/openapi.json").json()
     assert "WebSocket" in spec["paths"]["/v1/streams/protocol"]["get"]["description"]
-    protocol = httpx.get(service.url.replace("ws://", "http://") + "/v1/streams/protocol").json()
+    protocol = httpx2.get(service.url.replace("ws://", "http://") + "/v1/streams/protocol").json()
     assert protocol["frame_header"]["size"] == 20
     assert set(protocol["messages"]) == {"start", "frame", "end", "started", "tracks", "dropped", "ended", "error"}
     assert "bad_header" in protocol["messages"]["error"]["$defs"]["ErrorCode"]["enum"]

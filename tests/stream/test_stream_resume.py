@@ -9,7 +9,7 @@ import subprocess
 import sys
 import time
 
-import httpx
+import httpx2
 import pytest
 from sqlalchemy import func, select
 
@@ -62,11 +62,11 @@ def test_resume_after_disconnect_keeps_ids_and_the_saved_run(service, run) -> No
     assert per_frame == {**{f: 2 for f in range(7)}, **{f: 3 for f in range(7, 10)}}, "each frame saved once"
     http = service.url.replace("ws://", "http://")
     headers = {"Authorization": f"Bearer {service.key}"}
-    boxes = httpx.get(f"{http}/v1/runs/{run_row.id}/tracks", headers=headers).json()
+    boxes = httpx2.get(f"{http}/v1/runs/{run_row.id}/tracks", headers=headers).json()
     assert {b["track_id"] for b in boxes} == {1, 2, 3} and boxes[0]["cz"] == pytest.approx(10.0, abs=0.5)
-    exported = httpx.get(f"{http}/v1/runs/{run_row.id}/export", params={"format": "mot"}, headers=headers)
+    exported = httpx2.get(f"{http}/v1/runs/{run_row.id}/export", params={"format": "mot"}, headers=headers)
     assert exported.status_code == 200 and len(exported.text.splitlines()) == 2 * 7 + 3 * 3
-    other = httpx.get(f"{http}/v1/runs/{run_row.id}/tracks", headers={"Authorization": f"Bearer {service.other_key}"})
+    other = httpx2.get(f"{http}/v1/runs/{run_row.id}/tracks", headers={"Authorization": f"Bearer {service.other_key}"})
     assert other.status_code == 404
 
 

@@ -6,7 +6,7 @@ import io
 import zipfile
 from pathlib import Path
 
-import httpx
+import httpx2
 import numpy as np
 import pytest
 from web_service import Service, api, kitti_zip
@@ -38,7 +38,7 @@ def test_live_viewer(service: Service, clip: dict) -> None:
     assert first.status_code == 200, first.text
     assert again.json() == first.json()  # reused, not a second server
     assert missing.status_code == 404
-    page = httpx.get(first.json()["url"], timeout=30)
+    page = httpx2.get(first.json()["url"], timeout=30)
     assert page.status_code == 200 and "<html" in page.text.lower()
 
 
@@ -93,7 +93,7 @@ def test_cli_exports_a_stored_run_and_a_kitti_folder(service: Service, run: dict
 
 
 def test_pages_are_served_and_nothing_outside_them(service: Service) -> None:
-    with httpx.Client(base_url=service.url, timeout=30) as client:
+    with httpx2.Client(base_url=service.url, timeout=30) as client:
         assert client.get("/").headers["location"] == "/web/clips.html"
         page = client.get("/web/clips.html")
         assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")

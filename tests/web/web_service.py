@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
-import httpx
+import httpx2
 import numpy as np
 import pytest
 
@@ -37,8 +37,8 @@ class Service:
     other_key: str  # team "beta": must see nothing of alpha's
 
 
-def api(service: Service, key: str | None = None) -> httpx.Client:
-    return httpx.Client(base_url=service.url, headers={"Authorization": f"Bearer {key or service.key}"}, timeout=60)
+def api(service: Service, key: str | None = None) -> httpx2.Client:
+    return httpx2.Client(base_url=service.url, headers={"Authorization": f"Bearer {key or service.key}"}, timeout=60)
 
 
 def _free_port() -> int:
