@@ -29,7 +29,9 @@ the full tracker's margins clip by clip with their standard error: how far the c
 
 `--compare` adds the "+3d" row and the depth of other checkpoints on the same clips (Table 4: the
 3D representation learned from other 3D supervision, e.g. `make checkpoint LABELS=truth`). The depth
-table also scores the centres the full tracker's tracks carry (the network's, Kalman-filtered).
+table also scores the centres the full tracker's tracks carry (the network's, Kalman-filtered), and splits
+every source's objects into those ahead of the camera and those less than 1 m in front of it (cars
+alongside, whose AbsRel relative to under a metre can make most of a mean).
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from model.formats.pseudolabels import read_pseudo_labels
 from model.metrics.evaluate import SWITCH_COLUMNS
+from model.metrics.track_depth import BESIDE_DEPTH
 from model.nets import P3DTrackModel, load_model
 from model.track import ABLATIONS, make_config, parse_settings
 from model.track.evaluation import depth_scores, load_eval_clips, score_tracks, track_clips
@@ -173,7 +176,7 @@ def main() -> None:
         for name, parts in r["depth"].items():
             if label != "P3DTrack" and name.startswith("sfm_labels"):
                 continue
-            for part in ("all", "static", "moving", "untruncated", "truncated"):
+            for part in ("all", "ahead", "beside", "static", "moving", "untruncated", "truncated"):
                 m = parts.get(part)
                 if m and m["count"]:
                     depth_rows.append([f"{label} {name}", part, m["count"], m["abs_rel"], m["sq_rel"], m["rmse"],
@@ -191,8 +194,10 @@ def main() -> None:
         print_targets(full, results[BASELINE_NETWORK]["tracking"]["baseline"],
                       "the baseline network, trained without 3D labels (its own detections)")
     d = results["P3DTrack"]["depth"]
+    ahead, beside = d["network"]["ahead"], d["network"]["beside"]
     print(f"  3D AbsRel: network {d['network']['all']['abs_rel']:.3f} on every matched object "
-          f"(paper {PAPER_DEPTH['network']} vs SfM {PAPER_DEPTH['sfm_labels']})")
+          f"(paper {PAPER_DEPTH['network']} vs SfM {PAPER_DEPTH['sfm_labels']}); {ahead['abs_rel']:.3f} without the "
+          f"{beside['count']} less than {BESIDE_DEPTH:g} m in front of the camera")
     for suffix, labeller in (("@paper", "the paper's labels"), ("", "the training labels")):
         paired, sfm = (d[k + suffix]["all"]["abs_rel"] for k in ("network_on_sfm_labelled", "sfm_labels"))
         print(f"  on the objects {labeller} cover: network {paired:.3f} vs those labels {sfm:.3f} "

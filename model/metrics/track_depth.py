@@ -5,7 +5,11 @@ frame); an object is moving when its ground-truth centre, in the world frame, mo
 `moving_threshold` metres over the clip (needs poses; without them everything counts as "all").
 Each object is also counted as "truncated" (any part outside the image, as KITTI labels it) or
 "untruncated": the tracking protocol ignores truncated ground truth, and a truncated box's centre
-says little about where the car is, so their depth is worth seeing apart.
+says little about where the car is, so their depth is worth seeing apart. And each is counted as
+"beside" the camera (true centre less than `BESIDE_DEPTH` in front of it: a car alongside, mostly
+outside the image) or "ahead": relative to under a metre an error of a metre or two is an AbsRel near
+10, so a handful of such cars can make most of a mean (bench/runs.md, "A thirty-second run"), while
+Eigen's metric, as the paper reports it, keeps them, and "all" does too.
 """
 
 from __future__ import annotations
@@ -16,6 +20,8 @@ from scipy.optimize import linear_sum_assignment
 from model.formats.kitti import KittiObject
 from model.metrics.depth import depth_metrics
 from model.types import TrackState
+
+BESIDE_DEPTH = 1.0  # metres
 
 
 def moving_objects(labels: list[KittiObject], poses: np.ndarray, moving_threshold: float = 1.0) -> set[int]:
@@ -50,10 +56,11 @@ def match_to_truth(labels: list[KittiObject], boxes_by_frame: dict[int, np.ndarr
 
 def split_metrics(pred: np.ndarray, truth: np.ndarray, moving: np.ndarray | None,
                   truncated: np.ndarray | None = None, max_depth: float = 75.0) -> dict[str, dict[str, float]]:
-    """Depth metrics for "all" objects and, where the masks are given, for "static" and "moving" ones and
-    for "untruncated" and "truncated" ones."""
+    """Depth metrics for "all" objects, "ahead" and "beside" by the true depth and, where the masks are
+    given, for "static" and "moving" ones and for "untruncated" and "truncated" ones."""
     out = {"all": depth_metrics(pred, truth, max_depth)}
-    for mask, (off, on) in ((moving, ("static", "moving")), (truncated, ("untruncated", "truncated"))):
+    for mask, (off, on) in ((truth < BESIDE_DEPTH, ("ahead", "beside")), (moving, ("static", "moving")),
+                            (truncated, ("untruncated", "truncated"))):
         if mask is not None:
             out[off] = depth_metrics(pred[~mask], truth[~mask], max_depth)
             out[on] = depth_metrics(pred[mask], truth[mask], max_depth)
@@ -77,8 +84,8 @@ def centred_states(states: list[TrackState]) -> tuple[dict[int, np.ndarray], dic
 
 def track_depth_metrics(labels: list[KittiObject], states: list[TrackState], poses: np.ndarray | None = None,
                         max_depth: float = 75.0, moving_threshold: float = 1.0) -> dict[str, dict[str, float]]:
-    """Depth metrics of result centres (z, camera frame) for "all", "static" / "moving" and "untruncated" /
-    "truncated" objects."""
+    """Depth metrics of result centres (z, camera frame) for "all", "ahead" / "beside", "static" / "moving"
+    and "untruncated" / "truncated" objects."""
     boxes, centers = centred_states(states)
     pairs = match_to_truth(labels, boxes)
     moving = moving_objects(labels, poses, moving_threshold) if poses is not None else set()

@@ -134,9 +134,10 @@ def _depth_of(name: str, rows: list[DepthRow]) -> dict[str, dict[str, dict[str, 
 
 def depth_scores(clips: list[EvalClip], tracked: list[list[TrackState]] | None = None
                  ) -> dict[str, dict[str, dict[str, float]]]:
-    """Depth metrics (all / static / moving / untruncated / truncated) of the network's centres on every
-    detection matched to a true object and on the (frame, track) pairs SfM labelled, of the SfM labels,
-    and with `tracked` (the tracker's output on the clips) of the tracks' Kalman-filtered centres likewise."""
+    """Depth metrics (all / ahead / beside / static / moving / untruncated / truncated) of the network's
+    centres on every detection matched to a true object and on the (frame, track) pairs SfM labelled, of
+    the SfM labels, and with `tracked` (the tracker's output on the clips) of the tracks' Kalman-filtered
+    centres likewise."""
     net: list[DepthRow] = []
     tracks: list[DepthRow] = []
     sfm: list[tuple[float, float, bool, bool]] = []

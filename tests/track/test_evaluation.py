@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from model.formats.kitti import load_sequence
+from model.metrics.track_depth import split_metrics
 from model.track.config import make_config
 from model.track.evaluation import EvalClip, depth_scores, track_clips, tracking_scores
 from model.types import Detections
@@ -56,6 +57,17 @@ def test_depth_scores_split_truncated_cars_from_the_rest(clip_root: Path) -> Non
     whole, cut = parts["untruncated"], parts["truncated"]
     assert whole["count"] > 0 and cut["count"] > 0 and whole["count"] + cut["count"] == parts["all"]["count"]
     assert whole["abs_rel"] == pytest.approx(0.0, abs=1e-6) and cut["abs_rel"] == pytest.approx(0.5, abs=1e-6)
+
+
+def test_cars_beside_the_camera_are_scored_apart_from_those_ahead() -> None:
+    """A 1 m error on a car 0.5 m in front of the camera is an AbsRel of 2: "all" keeps it (Eigen's metric),
+    "ahead" is the mean without it."""
+    truth, pred = np.array([0.5, 10.0, 20.0, 0.9999]), np.array([1.5, 10.0, 22.0, 0.9999])
+    parts = split_metrics(pred, truth, None)
+    assert parts["all"]["abs_rel"] == pytest.approx((2.0 + 0.0 + 0.1 + 0.0) / 4)
+    assert parts["ahead"]["count"] == 2 and parts["ahead"]["abs_rel"] == pytest.approx(0.05)
+    assert parts["beside"]["count"] == 2 and parts["beside"]["abs_rel"] == pytest.approx(1.0)
+    assert "static" not in parts and "truncated" not in parts
 
 
 def test_tracking_true_boxes_scores_near_perfect_and_rows_differ_only_in_association(clip_root: Path) -> None:
