@@ -12,6 +12,9 @@ import typer
 FILL_GAPS = typer.Option(0, "--fill-gaps", min=0, help="fill holes of up to N frames inside a track by "
                          "interpolation (0: off; the JSON format marks filled boxes)")
 BACKFILL = typer.Option(False, "--backfill", help="also report each track's detections from before it was confirmed")
+CONFIG = typer.Option("default", "--config", help="preset (default, kitti) or a JSON file of settings")
+ABLATION = typer.Option(None, "--ablation", help="one of the paper's ablation rows")
+SETTINGS = typer.Option([], "--set", help="override one setting, e.g. --set alpha=0.3")
 
 
 class OutFormat(str, Enum):
@@ -40,9 +43,9 @@ def register(app: typer.Typer) -> None:
         calib: Path = typer.Option(None, "--calib", help="KITTI calib file (with --oxts: camera poses)"),
         oxts: Path = typer.Option(None, "--oxts", help="KITTI oxts file, one row per frame"),
         poses: Path = typer.Option(None, "--poses", help="poses file: 12 numbers (3x4 world_from_camera) per frame"),
-        config: str = typer.Option("default", "--config", help="preset (default, kitti) or a JSON file of settings"),
-        ablation: str = typer.Option(None, "--ablation", help="one of the paper's ablation rows"),
-        settings: list[str] = typer.Option([], "--set", help="override one setting, e.g. --set alpha=0.3"),
+        config: str = CONFIG,
+        ablation: str = ABLATION,
+        settings: list[str] = SETTINGS,
         gaps: int = FILL_GAPS,
         backfill: bool = BACKFILL,
     ) -> None:
@@ -85,9 +88,9 @@ def register(app: typer.Typer) -> None:
         clip: int = typer.Argument(..., help="clip id"),
         model: int = typer.Option(..., "--model", help="model version id"),
         team: int = typer.Option(..., "--team", help="team id owning the clip and the model"),
-        config: str = typer.Option("default", "--config", help="preset (default, kitti) or a JSON file of settings"),
-        ablation: str = typer.Option(None, "--ablation", help="one of the paper's ablation rows"),
-        settings: list[str] = typer.Option([], "--set", help="override one setting, e.g. --set alpha=0.3"),
+        config: str = CONFIG,
+        ablation: str = ABLATION,
+        settings: list[str] = SETTINGS,
         gaps: int = FILL_GAPS,
         backfill: bool = BACKFILL,
     ) -> None:
