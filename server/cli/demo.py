@@ -7,10 +7,10 @@ from pathlib import Path
 import typer
 
 EXPECTED_QUALITY = (
-    "What to expect at this budget (5-13 minutes on 2 CPU cores, the narrow network trained from\n"
-    "scratch on 4 clips of 40 frames): on the held-out clip HOTA about 0.35-0.4, MOTA about 0.3-0.4,\n"
-    "IDF1 about 0.5 (measured over eight runs: 0.35-0.39 / 0.32-0.42 / 0.50-0.54, 5-14 ID switches) and 3D\n"
-    "centres at AbsRel about 0.15 (delta<1.25 0.70-0.79). The SfM labeller covers about a third of\n"
+    "What to expect at this budget (5-15 minutes on 2 CPU cores, by CPU kind, the narrow network trained\n"
+    "from scratch on 4 clips of 40 frames): on the held-out clip HOTA about 0.35-0.4, MOTA about 0.3-0.4,\n"
+    "IDF1 about 0.5 (measured over nine runs: 0.35-0.39 / 0.32-0.42 / 0.50-0.54, 5-14 ID switches) and 3D\n"
+    "centres at AbsRel about 0.15 (0.13-0.17, delta<1.25 0.70-0.81). The SfM labeller covers about a third of\n"
     "the tracks at this resolution. The `small` network of `make checkpoint` (about 100 minutes on 2\n"
     "cores) reaches HOTA 0.66-0.69 on held-out clips. Its 3D association gains IDF1 over the same\n"
     "detections linked without 3D at six training seeds (+1.7 on average on 12 held-out clips, +0.1 to\n"

@@ -85,6 +85,7 @@ def test_runs_api_exports_and_evaluate_job(client: TestClient, make_team, run_jo
     job = run_job(api_client, auth_headers, "evaluate", {"run_id": run_id})
     assert job["state"] == "succeeded", job.get("error")
     assert job["result"]["HOTA"] > 0.99 and job["result"]["MOTA"] == 1.0 and job["result"]["IDSW"] == 0
+    assert job["result"]["depth_abs_rel"] == pytest.approx(0.01) and job["result"]["depth_count"] == 6
     metrics = api_client.get(f"/v1/runs/{run_id}", headers=auth_headers).json()["metrics"]
     assert abs(metrics["depth"]["all"]["abs_rel"] - 0.01) < 1e-6 and metrics["depth"]["all"]["count"] == 6
     assert metrics["depth"]["static"]["count"] + metrics["depth"]["moving"]["count"] == 6

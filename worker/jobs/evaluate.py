@@ -65,5 +65,7 @@ def run(ctx: JobContext, params: Params) -> dict:
     with ctx.session() as session:
         session.get(TrackRun, params.run_id).metrics = metrics
     ctx.progress(1.0, "done")
-    return {"run_id": params.run_id, **{k: metrics["tracking"][k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW")},
-            "depth_count": metrics["depth"]["all"]["count"]}
+    depth = metrics["depth"]["all"]
+    return {"run_id": params.run_id, **{k: metrics["tracking"][k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")},
+            "IDSW": int(metrics["tracking"]["IDSW"]), "depth_abs_rel": depth["abs_rel"], "depth_delta1": depth["delta1"],
+            "depth_count": depth["count"]}
