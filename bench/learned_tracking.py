@@ -196,8 +196,8 @@ def main() -> None:
     d = results["P3DTrack"]["depth"]
     ahead, beside = d["network"]["ahead"], d["network"]["beside"]
     print(f"  3D AbsRel: network {d['network']['all']['abs_rel']:.3f} on every matched object "
-          f"(paper {PAPER_DEPTH['network']} vs SfM {PAPER_DEPTH['sfm_labels']}); {ahead['abs_rel']:.3f} without the "
-          f"{beside['count']} less than {BESIDE_DEPTH:g} m in front of the camera")
+          f"(paper {PAPER_DEPTH['network']} vs SfM {PAPER_DEPTH['sfm_labels']}); {ahead['abs_rel']:.3f} on the "
+          f"{ahead['count']} at least {BESIDE_DEPTH:g} m in front of the camera ({beside['count']} nearer)")
     for suffix, labeller in (("@paper", "the paper's labels"), ("", "the training labels")):
         paired, sfm = (d[k + suffix]["all"]["abs_rel"] for k in ("network_on_sfm_labelled", "sfm_labels"))
         print(f"  on the objects {labeller} cover: network {paired:.3f} vs those labels {sfm:.3f} "
