@@ -119,6 +119,21 @@ def test_serve_is_one_process_with_api_and_jobs(cli_env: dict[str, str], tiny_vi
         server.wait(30)
 
 
+def test_demo_runs_the_loop_and_keeps_its_files_beside_its_database(cli_env: dict[str, str], tmp_path: Path) -> None:
+    """The README's first command, at a few steps: its clips, API key and 3D scene go under P3D_DATA_DIR,
+    not under the folder it was started from (a second data dir would overwrite the first one's key)."""
+    started_in = tmp_path / "elsewhere"
+    started_in.mkdir()
+    done = subprocess.run([*CLI, "demo", "--train-clips", "1", "--frames", "12", "--steps", "2"], env=cli_env,
+                          cwd=started_in, capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "Held-out clip" in done.stdout and "depth_abs_rel" in done.stdout
+    workdir = Path(cli_env["P3D_DATA_DIR"]) / "demo"
+    key = (workdir / "api-key.txt").read_text().strip()
+    assert key.startswith("p3d_") and (workdir / "run1-3d.html").is_file()
+    assert list(started_in.iterdir()) == []
+
+
 def test_compose_file_describes_the_distributed_shape() -> None:
     compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     services = compose["services"]
