@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -11,10 +12,19 @@ from pathlib import Path
 from sqlalchemy.orm import Session
 
 from server.clips import write_kitti_sequence
-from server.db.models import Clip, Job
+from server.db.models import Clip, Job, utcnow
 from server.db.session import session_scope
 from server.storage import Storage
 from worker.jobs.base import JobCancelled, JobFailed
+
+
+def same_stage(a: str, b: str) -> bool:
+    """Stages that differ only in their counters ("tracking frame 35/40") are one entry of the stage log."""
+    return re.sub(r"\d+", "#", a) == re.sub(r"\d+", "#", b)
+
+
+def stage_entry(stage: str, progress: float) -> dict[str, object]:
+    return {"stage": stage, "at": utcnow().isoformat(), "progress": progress}
 
 
 @dataclass
@@ -25,6 +35,7 @@ class RunnerContext:
     storage: Storage
     min_interval_s: float = 0.2  # progress writes closer together than this are dropped (but the last)
     _last_write: float = field(default=0.0, init=False, repr=False)
+    _last_stage: str = field(default="starting", init=False, repr=False)  # as the runner's claim logs it
 
     @contextmanager
     def session(self) -> Iterator[Session]:
@@ -32,17 +43,21 @@ class RunnerContext:
             yield session
 
     def progress(self, fraction: float, stage: str) -> None:
-        """Per-frame calls are fine: the database sees at most one write per `min_interval_s`."""
+        """Per-frame calls are fine: the database sees at most one write per `min_interval_s`, and every
+        new stage, which also goes to the job's stage log."""
         now = time.monotonic()
-        if fraction < 1.0 and now - self._last_write < self.min_interval_s:
+        new_stage = not same_stage(stage, self._last_stage)
+        if fraction < 1.0 and not new_stage and now - self._last_write < self.min_interval_s:
             return
-        self._last_write = now
+        self._last_write, self._last_stage = now, stage
         with session_scope() as session:
             job = session.get(Job, self.job_id)
             if job is None or job.state == "cancelled":
                 raise JobCancelled(f"job {self.job_id} was cancelled")
             job.progress = min(max(float(fraction), 0.0), 1.0)
             job.stage = stage[:200]
+            if new_stage:  # a new list: the JSON column does not see changes made in place
+                job.stages = [*job.stages, stage_entry(job.stage, job.progress)]
 
     def materialize_clip(self, clip_id: int, dest: Path) -> Path:
         with session_scope() as session:

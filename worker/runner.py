@@ -25,7 +25,7 @@ from server.config import get_settings
 from server.db.models import JOB_FINAL_STATES, Job, ModelVersion, PseudoLabel, TrackRun, utcnow
 from server.db.session import session_scope
 from server.storage import Storage, get_storage
-from worker.context import RunnerContext
+from worker.context import RunnerContext, stage_entry
 from worker.jobs import registry
 from worker.jobs.base import JobCancelled, JobFailed
 
@@ -76,6 +76,7 @@ def _claim(job_id: int) -> Job | str | None:
             return None
         job.state, job.attempts, job.started_at, job.heartbeat_at = "running", job.attempts + 1, utcnow(), utcnow()
         job.progress, job.stage, job.error, job.result, job.finished_at = 0.0, "starting", None, None, None
+        job.stages = [stage_entry("starting", 0.0)]
         session.flush()
         session.expunge(job)
         return job

@@ -55,12 +55,19 @@ class JobIn(BaseModel):
     params: dict[str, Any] = {}
 
 
+class JobStageOut(BaseModel):
+    stage: str
+    at: datetime
+    progress: float
+
+
 class JobOut(Out):
     id: int
     kind: str
     state: str
     progress: float
     stage: str
+    stages: list[JobStageOut] = Field(description="the last attempt's stages, each with when it began")
     error: str | None
     attempts: int
     params: dict[str, Any]

@@ -17,6 +17,10 @@ from web_service import Service, api, kitti_zip, running_service
 from model.viz import CameraView, SceneData, TrackTable
 
 NUM_FRAMES = 8
+# Every figure the evaluate job stores for a run's tracking (its table on the run page is that wide).
+TRACKING_COLUMNS = ("HOTA", "DetA", "AssA", "LocA", "DetRe", "DetPr", "AssRe", "AssPr", "MOTA", "MOTP", "FP", "FN",
+                    "IDSW", "MT", "ML", "Frag", "IDF1", "IDP", "IDR", "Rcll", "Prcn", "GT", "PT", "IDSW_reborn",
+                    "IDSW_replaced", "IDSW_swapped", "IDSW_drifted", "IDSW_fresh")
 FAR = np.array([4.0e5, 0.0, 5.5e6])  # UTM-like world coordinates: float32 would lose centimetres here
 
 
@@ -106,8 +110,8 @@ def run(service: Service, clip: dict) -> dict:
         get_storage().put_bytes(f"pseudolabels/{job.id}/points.ply", buffer.getvalue())
         track_run = TrackRun(team_id=owner.team_id, clip_id=clip["id"], source="job", config={"tracker": "p3d"},
                              metrics={"protocol": "kitti",  # the shape the evaluate job stores
-                                      "tracking": {"HOTA": 0.71, "DetA": 0.7, "AssA": 0.72, "MOTA": 0.8, "IDF1": 0.77,
-                                                   "IDSW": 1},
+                                      "tracking": {**dict.fromkeys(TRACKING_COLUMNS, 0.5), "HOTA": 0.71,
+                                                   "DetA": 0.7, "AssA": 0.72, "MOTA": 0.8, "IDF1": 0.77, "IDSW": 1},
                                       "depth": {part: {"delta1": d1, "abs_rel": rel, "rmse": 2.1, "count": 8}
                                                 for part, d1, rel in (("all", 0.93, 0.08), ("static", 0.97, 0.05),
                                                                       ("moving", 0.9, 0.11))}})

@@ -130,6 +130,11 @@ def test_job_page_shows_live_progress(browser: object, service: Service, clip: d
     assert page.get_by_test_id("job-stages").locator("li").count() >= 2
     assert "thumbnail_key" in page.get_by_test_id("job-result").inner_text()
     keep(page, "job")
+    page.reload()  # opened after the job ended: its stages and their durations come from the server
+    stages = page.get_by_test_id("job-stages").locator("li")
+    stages.first.wait_for()
+    assert stages.count() == 2 and "reading frame 1/" in stages.nth(1).inner_text()
+    assert page.get_by_test_id("stage-duration").nth(1).inner_text().endswith(" s")  # 0.4 s a frame
 
 
 def test_jobs_page_cancels_a_running_job(browser: object, service: Service, clip: dict) -> None:
@@ -193,6 +198,15 @@ def test_run_page_shows_metrics_and_exports(browser: object, service: Service, r
     depth = tables.nth(1).inner_text()
     assert all(part in depth for part in ("all", "static", "moving")) and "0.050" in depth and "97.00" in depth
     charts = page.get_by_test_id("metrics-chart")
+    # The wide tracking table takes the panel's whole width (its chart goes below), so that IDF1 is in view
+    # rather than behind a scroll beside the chart.
+    held, row, idf1_shown = tables.nth(0).locator("table").evaluate("""t => {
+        const idf1 = [...t.querySelectorAll("th")].find((th) => th.textContent.startsWith("IDF1"));
+        return [t.parentElement.clientWidth, t.closest(".row").clientWidth,
+                idf1.getBoundingClientRect().right <= t.parentElement.getBoundingClientRect().right];
+    }""")
+    assert held == row and idf1_shown
+    assert charts.nth(0).bounding_box()["y"] > tables.nth(0).locator("table").bounding_box()["y"]
     assert charts.nth(0).locator("rect").count() == 3  # HOTA, MOTA, IDF1
     assert charts.nth(1).locator("rect").count() == 3  # delta1 of all, static, moving
     with page.expect_download() as download:

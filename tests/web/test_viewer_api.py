@@ -100,3 +100,5 @@ def test_pages_are_served_and_nothing_outside_them(service: Service) -> None:
         assert client.get("/web/app.js").headers["content-type"].startswith(("text/javascript", "application/javascript"))
         assert client.get("/web/%2e%2e/%2e%2e/pyproject.toml").status_code == 404
         assert client.get("/web/nope.html").status_code == 404
+        icon = client.get("/favicon.ico")  # every browser asks for it first
+        assert icon.status_code == 200 and icon.headers["content-type"] == "image/svg+xml" and b"<svg" in icon.content

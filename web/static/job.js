@@ -10,14 +10,34 @@ function resultLinks(result) {
   return links;
 }
 
+function duration(seconds) {
+  const s = Math.max(0, Math.round(seconds));
+  if (s < 60) return `${s} s`;
+  if (s < 3600) return `${Math.floor(s / 60)} min ${s % 60} s`;
+  return `${Math.floor(s / 3600)} h ${Math.floor((s % 3600) / 60)} min`;
+}
+
+// The job's stage log (the server keeps it): when each stage began and how long it took, the last one
+// until the job ended (or until now while it runs).
+function stageList(job) {
+  if (!job.stages.length) {
+    return el("div", { class: "empty" }, job.state === "queued" ? "Not started yet." : "No stages recorded (an older job).");
+  }
+  const end = job.finished_at ? new Date(job.finished_at) : new Date();
+  return el("ul", { class: "stages", "data-testid": "job-stages" }, job.stages.map((s, i) => {
+    const last = i === job.stages.length - 1;
+    const until = last ? end : new Date(job.stages[i + 1].at);
+    return el("li", {},
+      el("span", { class: "time" }, new Date(s.at).toLocaleTimeString()), el("span", { style: "flex:1" }, s.stage),
+      el("span", { class: "mono", "data-testid": "stage-duration" }, duration((until - new Date(s.at)) / 1000)),
+      el("span", { style: "width:140px" }, progressBar(last ? job.progress : 1, last ? job.state : "succeeded")));
+  }));
+}
+
 shell("jobs", async (main) => {
   const id = Number(param("id"));
-  const stages = [];
   const view = el("div");
   const render = (job) => {
-    const last = stages[stages.length - 1];
-    if (!last || last.stage !== job.stage) stages.push({ stage: job.stage, at: new Date(), progress: job.progress });
-    else last.progress = job.progress;
     document.title = `Job ${job.id} (${job.state}) · P3DTrack`;
     const links = resultLinks(job.result);
     view.replaceChildren(
@@ -30,10 +50,7 @@ shell("jobs", async (main) => {
         progressBar(job.progress, job.state),
         job.error ? el("div", { style: "margin-top:14px" }, el("div", { class: "error", "data-testid": "job-error" }, job.error)) : null),
       el("div", { class: "row" },
-        el("div", { class: "panel grow" }, el("h2", {}, "Stages"),
-          el("ul", { class: "stages", "data-testid": "job-stages" }, stages.map((s) => el("li", {},
-            el("span", { class: "time" }, s.at.toLocaleTimeString()), el("span", { style: "flex:1" }, s.stage),
-            el("span", { style: "width:140px" }, progressBar(s.progress, s === stages[stages.length - 1] ? job.state : "succeeded")))))),
+        el("div", { class: "panel grow" }, el("h2", {}, "Stages"), stageList(job)),
         el("div", { class: "panel", style: "width:380px" }, el("h2", {}, "Details"),
           el("dl", { class: "facts" },
             el("dt", {}, "Kind"), el("dd", {}, job.kind),

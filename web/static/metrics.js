@@ -72,5 +72,5 @@ export function metricsPanels(metrics) {
   const tables = collectTables(metrics);
   if (!tables.length) return [el("div", { class: "panel empty" }, "No metrics for this run (it has no ground truth, or evaluation has not run).")];
   return tables.map((t) => el("div", { class: "panel", "data-testid": "metrics-table" }, el("h2", {}, t.title),
-    el("div", { class: "row" }, el("div", { class: "grow", style: "overflow-x:auto" }, table(t)), chart(t))));
+    el("div", { class: "row" }, el("div", { class: "fit" }, table(t)), chart(t))));
 }

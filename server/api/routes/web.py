@@ -31,6 +31,12 @@ def web_index() -> RedirectResponse:
     return RedirectResponse("/web/clips.html")
 
 
+@router.get("/favicon.ico", include_in_schema=False)
+def favicon() -> FileResponse:
+    """What every browser asks for first: the pages' icon, rather than a 404 in each page's console."""
+    return FileResponse(STATIC / "favicon.svg", media_type="image/svg+xml")
+
+
 @router.get("/web/{path:path}", include_in_schema=False)
 def page(path: str) -> FileResponse:
     """A page or asset; anything resolving outside `web/static/` is a 404, not a file read."""
