@@ -36,7 +36,7 @@ def page(service, model_version) -> Iterator[object]:
         page.js_errors = []
         page.on("pageerror", lambda error: page.js_errors.append(str(error)))
         page.goto("/web/stream.html")
-        page.get_by_test_id("model-version").fill(str(model_version))
+        page.get_by_test_id("model-version").select_option(str(model_version))  # the team's models, listed
         page.get_by_test_id("max-width").fill("160")  # a tiny model on a shared CPU: keep frames small
         page.get_by_test_id("low-score").fill("0.02")  # random weights score low: let them start tracks
         page.get_by_test_id("high-score").fill("0.05")

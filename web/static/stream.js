@@ -1,7 +1,7 @@
 // Live tracking: stream a local video file or the webcam to WS /v1/streams and draw the returned boxes.
 // The protocol is docs/streaming.md; this page keeps at most `queue_size` frames in flight, so the
 // service never has to drop one, and draws every answer on the very frame it belongs to.
-import { apiKey, el, shell } from "/web/app.js";
+import { api, apiKey, el, param, rows, shell } from "/web/app.js";
 import { css, trackColor } from "/web/colors.js";
 
 const HEADER_BYTES = 20;
@@ -164,7 +164,7 @@ shell("stream", async (main) => {
   const video = el("video", { muted: true, playsinline: true, style: "display:none" });
   const canvas = el("canvas", { "data-testid": "stream-canvas", style: "width:100%;background:#111" });
   const file = el("input", { type: "file", accept: "video/*", "data-testid": "video-file" });
-  const model = el("input", { type: "number", min: 1, placeholder: "id", "data-testid": "model-version", style: "width:80px" });
+  const model = el("select", { "data-testid": "model-version" });
   const alpha = el("input", { type: "number", step: 0.1, min: 0, max: 1, placeholder: "0.4", style: "width:70px" });
   const high = el("input", { type: "number", step: 0.05, min: 0, max: 1, placeholder: "0.5", "data-testid": "high-score",
     style: "width:70px" });
@@ -189,9 +189,18 @@ shell("stream", async (main) => {
     }
   };
 
+  // The team's models, newest first (or the one the address names, `?model=N`).
+  async function listModels() {
+    const models = rows(await api("/v1/models")).sort((a, b) => b.id - a.id);
+    model.replaceChildren(...(models.length
+      ? models.map((m) => el("option", { value: m.id }, `${m.id} · ${m.name} (${new Date(m.created_at).toLocaleDateString()})`))
+      : [el("option", { value: "" }, "no model yet: train or upload one")]));
+    if (param("model")) model.value = param("model");
+  }
+
   async function go(source) {
     if (live) live.end();
-    if (!model.value) { status.textContent = "Enter the model version to track with."; return; }
+    if (!model.value) { status.textContent = "Choose the model version to track with (the team has none yet)."; return; }
     if (source instanceof File) { video.srcObject = null; video.src = URL.createObjectURL(source); }
     else { video.src = ""; video.srcObject = source; }
     await video.play();
@@ -216,6 +225,8 @@ shell("stream", async (main) => {
   } }, "Use webcam");
   const stop = el("button", { class: "secondary", "data-testid": "stop", onclick: () => live?.end() }, "Stop");
 
+  try { await listModels(); }
+  catch (error) { status.replaceChildren(el("div", { class: "error", "data-testid": "error" }, `Models: ${error.message}`)); }
   main.replaceChildren(el("h1", {}, "Live stream"),
     el("div", { class: "panel row" },
       el("label", {}, "Model version ", model), el("label", {}, "alpha ", alpha), el("label", {}, "high score ", high),
