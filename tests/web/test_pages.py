@@ -216,6 +216,33 @@ def test_run_page_shows_metrics_and_exports(browser: object, service: Service, r
     keep(page, "run")
 
 
+def test_models_page_lists_a_model_with_its_checkpoint_and_a_stream_link(browser: object, service: Service,
+                                                                         tmp_path: Path) -> None:
+    import torch
+
+    from model.nets import NetConfig, P3DTrackModel, save_checkpoint
+
+    torch.manual_seed(0)
+    path = save_checkpoint(tmp_path / "tiny.pt", P3DTrackModel(NetConfig.tiny()))
+    with api(service) as client, path.open("rb") as handle:
+        uploaded = client.post("/v1/models", files={"file": ("tiny.pt", handle)}, data={"name": "uploaded tiny"})
+    assert uploaded.status_code == 201, uploaded.text
+    model_id = uploaded.json()["id"]
+    page = open_page(browser, service)
+    page.goto("/web/models.html")
+    row = page.locator(f"tr[data-model='{model_id}']")
+    row.wait_for()
+    assert "uploaded tiny" in row.inner_text() and "uploaded" in row.locator("td").nth(8).inner_text()
+    with page.expect_download() as download:
+        row.get_by_test_id("checkpoint").click()
+    assert Path(download.value.path()).read_bytes() == path.read_bytes()
+    keep(page, "models")
+    row.get_by_role("link", name="Stream").click()
+    page.wait_for_url(f"**/web/stream.html?model={model_id}")
+    page.locator(f"[data-testid=model-version] option[value='{model_id}']").wait_for(state="attached")
+    assert page.get_by_test_id("model-version").input_value() == str(model_id)
+
+
 def test_clip_page_draws_a_runs_boxes(browser: object, service: Service, clip: dict, run: dict) -> None:
     if runs_api_missing(service, run):
         pytest.skip("GET /v1/runs/{id}/tracks (the tracker's runs API) is not in this tree")

@@ -1,0 +1,32 @@
+// Models: the team's trained or uploaded networks, what each learned from and how its training ended,
+// with its checkpoint and a live stream to track with it.
+import { api, download, el, fmt, rows, shell, when } from "/web/app.js";
+
+// The last loss of each stage the network learned: the detector's total, the 3D centres' L3D, the matching's F1.
+const LOSSES = [["det", "total", "det loss"], ["3drl", "3d", "L3D"], ["assoc", "match_f1", "match F1"]];
+
+function modelTable(models) {
+  if (!models.length) return el("div", { class: "empty" }, "No models yet: submit a train job or upload a checkpoint.");
+  return el("table", { class: "data", "data-testid": "model-table" },
+    el("thead", {}, el("tr", {}, ["ID", "Name", "Network", "Clips", "Steps", ...LOSSES.map(([, , h]) => h), "Job",
+      "Created", ""].map((h, i) => el("th", { class: i >= 4 && i <= 7 ? "num" : null }, h)))),
+    el("tbody", {}, models.map((m) => {
+      const losses = m.metrics?.losses ?? {};
+      return el("tr", { "data-model": m.id },
+        el("td", { class: "mono" }, m.id), el("td", {}, m.name), el("td", {}, m.config?.train?.net ?? "—"),
+        el("td", {}, (m.config?.clip_ids ?? []).flatMap((c, i) => [i ? ", " : "", el("a", { href: `/web/clip.html?id=${c}` }, c)])),
+        el("td", { class: "num" }, m.metrics?.steps ?? "—"),
+        LOSSES.map(([stage, key]) => el("td", { class: "num" }, fmt(losses[stage]?.[key]))),
+        el("td", {}, m.job_id != null ? el("a", { href: `/web/job.html?id=${m.job_id}` }, m.job_id) : "uploaded"),
+        el("td", { class: "muted" }, when(m.created_at)),
+        el("td", { style: "white-space:nowrap" },
+          el("a", { class: "button secondary", href: `/web/stream.html?model=${m.id}` }, "Stream"), " ",
+          el("button", { class: "secondary", "data-testid": "checkpoint",
+            onclick: () => download(`/v1/models/${m.id}/checkpoint`, `model-${m.id}.pt`) }, "Checkpoint")));
+    })));
+}
+
+shell("models", async (main) => {
+  const models = rows(await api("/v1/models")).sort((a, b) => b.id - a.id);
+  main.replaceChildren(el("h1", {}, "Models"), el("div", { class: "panel" }, modelTable(models)));
+});
