@@ -19,7 +19,8 @@ from worker.jobs.base import JobCancelled, JobFailed
 
 
 def same_stage(a: str, b: str) -> bool:
-    """Stages that differ only in their counters ("tracking frame 35/40") are one entry of the stage log."""
+    """Stages that differ only in their counters ("tracking frame 35/40") are one entry of the stage log,
+    which keeps the latest text and when the first began."""
     return re.sub(r"\d+", "#", a) == re.sub(r"\d+", "#", b)
 
 
@@ -56,8 +57,11 @@ class RunnerContext:
                 raise JobCancelled(f"job {self.job_id} was cancelled")
             job.progress = min(max(float(fraction), 0.0), 1.0)
             job.stage = stage[:200]
-            if new_stage:  # a new list: the JSON column does not see changes made in place
+            # new lists: the JSON column does not see changes made in place
+            if new_stage:
                 job.stages = [*job.stages, stage_entry(job.stage, job.progress)]
+            elif job.stages and job.stages[-1]["stage"] != job.stage:  # its counter moved on: "frame 40/40" at the end
+                job.stages = [*job.stages[:-1], {**job.stages[-1], "stage": job.stage}]
 
     def materialize_clip(self, clip_id: int, dest: Path) -> Path:
         with session_scope() as session:

@@ -99,7 +99,7 @@ def _upload_watch_and_read(client: TestClient, headers: dict, tiny_video: Callab
     assert results[0]["result"]["num_frames"] == 5
     # the stage log: one entry per stage, not per frame, each with when it began
     stages = results[0]["stages"]
-    assert [s["stage"] for s in stages] == ["starting", "reading frame 1/5"], stages
+    assert [s["stage"] for s in stages] == ["starting", "reading frame 5/5"], stages  # the stage's last text
     assert stages[0]["at"] <= stages[1]["at"] <= results[0]["finished_at"] and stages[1]["progress"] == 0.2
     assert (results[1]["result"]["num_frames"], results[1]["result"]["num_annotations"]) == (4, 4)
 
@@ -140,7 +140,7 @@ def test_job_survives_a_killed_worker(production_env: Settings, production_clien
     finally:
         second.stop()
     assert (job["state"], job["attempts"]) == ("succeeded", 2), job
-    assert [s["stage"] for s in job["stages"]] == ["starting", "reading frame 1/4"]  # the last attempt's
+    assert [s["stage"] for s in job["stages"]] == ["starting", "reading frame 4/4"]  # the last attempt's
 
 
 def test_teams_see_only_their_own_rows(postgres_env: Settings, make_team: Callable, tiny_video: Callable,

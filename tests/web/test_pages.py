@@ -133,7 +133,7 @@ def test_job_page_shows_live_progress(browser: object, service: Service, clip: d
     page.reload()  # opened after the job ended: its stages and their durations come from the server
     stages = page.get_by_test_id("job-stages").locator("li")
     stages.first.wait_for()
-    assert stages.count() == 2 and "reading frame 1/" in stages.nth(1).inner_text()
+    assert stages.count() == 2 and f"reading frame {FRAMES}/{FRAMES}" in stages.nth(1).inner_text()
     assert page.get_by_test_id("stage-duration").nth(1).inner_text().endswith(" s")  # 0.4 s a frame
 
 
