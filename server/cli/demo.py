@@ -13,10 +13,10 @@ EXPECTED_QUALITY = (
     "centres at AbsRel about 0.15 (0.13-0.17, delta<1.25 0.70-0.81). The SfM labeller covers about a third of\n"
     "the tracks at this resolution. The `small` network of `make checkpoint` (about 100 minutes on 2\n"
     "cores) reaches HOTA 0.66-0.69 on held-out clips. Its 3D association gains IDF1 over the same\n"
-    "detections linked without 3D at six training seeds (+1.7 on average on 12 held-out clips, +0.1 to\n"
-    "+3.0; +1.1 on 24 more; the paper: +1.6) with fewer ID switches, but little MOTA (+0.4; the paper:\n"
-    "+1.1), and its 3D centres beat the paper's SfM labels at four of the six (AbsRel 0.066-0.078\n"
-    "against 0.082): see bench/README.md."
+    "detections linked without 3D at seven training draws (+1.7 on average on 12 held-out clips, +0.1\n"
+    "to +3.0; +1.1 on 24 more; the paper: +1.6) with fewer ID switches, but little MOTA (+0.3; the\n"
+    "paper: +1.1), and its 3D centres beat the paper's SfM labels at five of the seven (AbsRel\n"
+    "0.066-0.078 against 0.082): see bench/README.md."
 )
 
 
