@@ -241,6 +241,12 @@ def test_models_page_lists_a_model_with_its_checkpoint_and_a_stream_link(browser
     page.wait_for_url(f"**/web/stream.html?model={model_id}")
     page.locator(f"[data-testid=model-version] option[value='{model_id}']").wait_for(state="attached")
     assert page.get_by_test_id("model-version").input_value() == str(model_id)
+    page.goto("/web/models.html")
+    page.on("dialog", lambda dialog: dialog.accept())
+    row.get_by_test_id("delete-model").click()
+    row.wait_for(state="detached")
+    with api(service) as client:
+        assert client.get(f"/v1/models/{model_id}").status_code == 404
 
 
 def test_clip_page_draws_a_runs_boxes(browser: object, service: Service, clip: dict, run: dict) -> None:

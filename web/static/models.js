@@ -1,11 +1,11 @@
 // Models: the team's trained or uploaded networks, what each learned from and how its training ended,
-// with its checkpoint and a live stream to track with it.
+// with its checkpoint, a live stream to track with it, and deletion.
 import { api, download, el, fmt, rows, shell, when } from "/web/app.js";
 
 // The last loss of each stage the network learned: the detector's total, the 3D centres' L3D, the matching's F1.
 const LOSSES = [["det", "total", "det loss"], ["3drl", "3d", "L3D"], ["assoc", "match_f1", "match F1"]];
 
-function modelTable(models) {
+function modelTable(models, onDeleted) {
   if (!models.length) return el("div", { class: "empty" }, "No models yet: submit a train job or upload a checkpoint.");
   return el("table", { class: "data", "data-testid": "model-table" },
     el("thead", {}, el("tr", {}, ["ID", "Name", "Network", "Clips", "Steps", ...LOSSES.map(([, , h]) => h), "Job",
@@ -22,11 +22,19 @@ function modelTable(models) {
         el("td", { style: "white-space:nowrap" },
           el("a", { class: "button secondary", href: `/web/stream.html?model=${m.id}` }, "Stream"), " ",
           el("button", { class: "secondary", "data-testid": "checkpoint",
-            onclick: () => download(`/v1/models/${m.id}/checkpoint`, `model-${m.id}.pt`) }, "Checkpoint")));
+            onclick: () => download(`/v1/models/${m.id}/checkpoint`, `model-${m.id}.pt`) }, "Checkpoint"), " ",
+          el("button", { class: "danger", "data-testid": "delete-model", onclick: async () => {
+            if (!confirm(`Delete model ${m.id} (${m.name}) and its checkpoint? Its runs stay, without a model.`)) return;
+            await api(`/v1/models/${m.id}`, { method: "DELETE" });
+            onDeleted();
+          } }, "Delete")));
     })));
 }
 
 shell("models", async (main) => {
-  const models = rows(await api("/v1/models")).sort((a, b) => b.id - a.id);
-  main.replaceChildren(el("h1", {}, "Models"), el("div", { class: "panel" }, modelTable(models)));
+  const show = async () => {
+    const models = rows(await api("/v1/models")).sort((a, b) => b.id - a.id);
+    main.replaceChildren(el("h1", {}, "Models"), el("div", { class: "panel" }, modelTable(models, show)));
+  };
+  await show();
 });
