@@ -25,7 +25,8 @@ function modelTable(models, onDeleted) {
             onclick: () => download(`/v1/models/${m.id}/checkpoint`, `model-${m.id}.pt`) }, "Checkpoint"), " ",
           el("button", { class: "danger", "data-testid": "delete-model", onclick: async () => {
             if (!confirm(`Delete model ${m.id} (${m.name}) and its checkpoint? Its runs stay, without a model.`)) return;
-            await api(`/v1/models/${m.id}`, { method: "DELETE" });
+            try { await api(`/v1/models/${m.id}`, { method: "DELETE" }); }
+            catch (error) { alert(`Model ${m.id} was not deleted: ${error.message}`); return; }
             onDeleted();
           } }, "Delete")));
     })));
