@@ -15,6 +15,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from model.track.config import PRESETS
 from model.types import TrackState
 
 MAGIC = b"P3DF"
@@ -116,6 +117,9 @@ class Intrinsics(BaseModel):
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
 
+TrackerPreset = Literal[tuple(PRESETS)]  # the protocol's schema lists them, so clients can offer the choice
+
+
 class StartMessage(BaseModel):
     """The first message after authentication. `model_version` null selects bring-your-own detections."""
 
@@ -123,7 +127,9 @@ class StartMessage(BaseModel):
     type: Literal["start"]
     model_version: int | None = Field(None, description="ModelVersion id; null: the client sends detections")
     intrinsics: Intrinsics | None = None
-    preset: str = Field("default", description="tracker preset: default (MOT17) or kitti")
+    preset: TrackerPreset = Field("default", description=(
+        "tracker preset: default (MOT17), kitti (KITTI with accurate 3D centres), kitti-mono (KITTI-like driving "
+        "video with the network's monocular centres)"))
     options: dict[str, float | int | bool | str | None] = Field(default_factory=dict, description=(
         "tracker settings over the preset, e.g. alpha, high_score, low_score, max_age, iou_threshold"))
     queue_size: int | None = Field(None, ge=1, description="frames waiting per stream before dropping")

@@ -103,6 +103,10 @@ def test_unauthenticated_or_bad_keys_are_refused(service) -> None:
     bad_start = _refusal(service.url, {"Authorization": f"Bearer {service.key}"},
                          [json.dumps({"type": "start", "options": {"alpha_typo": 1}})])
     assert bad_start["code"] == "bad_start" and "alpha_typo" in bad_start["reason"]
+    no_preset = _refusal(service.url, {"Authorization": f"Bearer {service.key}"},
+                         [json.dumps({"type": "start", "preset": "kitti-stereo"})])
+    assert no_preset["code"] == "bad_start" and "field 'preset'" in no_preset["reason"]
+    assert "'kitti-mono'" in no_preset["reason"]  # the presets it knows are named
     binary_start = _refusal(service.url, {"Authorization": f"Bearer {service.key}"}, [b"P3DF"])
     assert binary_start["code"] == "bad_start" and "JSON text message" in binary_start["reason"]
     unknown_model = _refusal(service.url, {"Authorization": f"Bearer {service.key}"},

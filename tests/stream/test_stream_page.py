@@ -56,6 +56,9 @@ def _finish(page: object, name: str) -> int:
 
 
 def test_the_page_streams_the_webcam_draws_tracks_and_saves_a_run(page, service, model_version) -> None:
+    presets = page.get_by_test_id("preset").locator("option").all_inner_texts()
+    assert presets == ["default", "kitti", "kitti-mono"] and page.get_by_test_id("preset").input_value() == "default"
+    page.get_by_test_id("preset").select_option("kitti-mono")  # the protocol's presets, listed
     page.get_by_test_id("save-run").check()
     page.get_by_test_id("webcam").click()
     page.wait_for_function("document.querySelector('[data-testid=error]') || "
@@ -74,6 +77,7 @@ def test_the_page_streams_the_webcam_draws_tracks_and_saves_a_run(page, service,
     with session_scope() as session:
         run = session.get(TrackRun, run_id)
         assert run.source == "stream" and run.team_id == service.team_id and run.model_version_id == model_version
+        assert run.config["preset"] == "kitti-mono"
         assert session.query(TrackBox).filter_by(run_id=run_id).count() > 0
 
 

@@ -48,7 +48,7 @@ class LiveStream {
     return new Promise((resolve, reject) => {
       this.ws.onopen = () => {
         this.ws.send(JSON.stringify({ type: "auth", key: apiKey() }));
-        this.ws.send(JSON.stringify({ type: "start", model_version: settings.modelVersion, save: settings.save,
+        this.ws.send(JSON.stringify({ type: "start", model_version: settings.modelVersion, preset: settings.preset, save: settings.save,
           name: settings.name, queue_size: settings.queueSize, options: settings.options,
           intrinsics: { fx: f, fy: f, cx: width / 2, cy: height / 2, width, height } }));
       };
@@ -165,10 +165,11 @@ shell("stream", async (main) => {
   const canvas = el("canvas", { "data-testid": "stream-canvas", style: "width:100%;background:#111" });
   const file = el("input", { type: "file", accept: "video/*", "data-testid": "video-file" });
   const model = el("select", { "data-testid": "model-version" });
-  const alpha = el("input", { type: "number", step: 0.1, min: 0, max: 1, placeholder: "0.4", style: "width:70px" });
-  const high = el("input", { type: "number", step: 0.05, min: 0, max: 1, placeholder: "0.5", "data-testid": "high-score",
+  const preset = el("select", { "data-testid": "preset" });
+  const alpha = el("input", { type: "number", step: 0.1, min: 0, max: 1, placeholder: "preset", style: "width:70px" });
+  const high = el("input", { type: "number", step: 0.05, min: 0, max: 1, placeholder: "preset", "data-testid": "high-score",
     style: "width:70px" });
-  const low = el("input", { type: "number", step: 0.05, min: 0, max: 1, placeholder: "0.1", "data-testid": "low-score",
+  const low = el("input", { type: "number", step: 0.05, min: 0, max: 1, placeholder: "preset", "data-testid": "low-score",
     style: "width:70px" });
   const queue = el("input", { type: "number", min: 1, max: 64, value: 2, style: "width:60px" });
   const maxWidth = el("input", { type: "number", min: 32, max: 4096, value: 960, "data-testid": "max-width",
@@ -188,6 +189,14 @@ shell("stream", async (main) => {
         run != null ? el("a", { href: `/web/run.html?id=${run}`, "data-testid": "run-link" }, `Saved as run ${run}`) : "");
     }
   };
+
+  // The tracker presets the protocol accepts, its default chosen.
+  async function listPresets() {
+    const schema = (await api("/v1/streams/protocol")).messages.start.properties.preset;
+    preset.replaceChildren(...schema.enum.map((name) => el("option", { value: name }, name)));
+    preset.value = schema.default;
+    preset.title = schema.description;
+  }
 
   // The team's models, newest first (or the one the address names, `?model=N`).
   async function listModels() {
@@ -210,7 +219,7 @@ shell("stream", async (main) => {
     if (low.value) options.low_score = Number(low.value);
     live = new LiveStream(video, canvas, onStats, onLog);
     try {
-      const started = await live.start({ modelVersion: Number(model.value), save: save.checked, options,
+      const started = await live.start({ modelVersion: Number(model.value), preset: preset.value, save: save.checked, options,
         queueSize: Number(queue.value) || 2, maxWidth: Number(maxWidth.value) || 960, name: source instanceof File ? source.name : "webcam" });
       status.textContent = `Streaming (stream ${started.stream_id.slice(0, 8)}, queue ${started.queue_size}, ${started.drop_policy}).`;
     } catch (error) {
@@ -225,11 +234,11 @@ shell("stream", async (main) => {
   } }, "Use webcam");
   const stop = el("button", { class: "secondary", "data-testid": "stop", onclick: () => live?.end() }, "Stop");
 
-  try { await listModels(); }
-  catch (error) { status.replaceChildren(el("div", { class: "error", "data-testid": "error" }, `Models: ${error.message}`)); }
+  try { await Promise.all([listModels(), listPresets()]); }
+  catch (error) { status.replaceChildren(el("div", { class: "error", "data-testid": "error" }, error.message)); }
   main.replaceChildren(el("h1", {}, "Live stream"),
     el("div", { class: "panel row" },
-      el("label", {}, "Model version ", model), el("label", {}, "alpha ", alpha), el("label", {}, "high score ", high),
+      el("label", {}, "Model version ", model), el("label", {}, "preset ", preset), el("label", {}, "alpha ", alpha), el("label", {}, "high score ", high),
       el("label", {}, "low score ", low),
       el("label", {}, "queue ", queue), el("label", {}, "max width ", maxWidth), el("label", {}, save, " save as run"), file, webcam, stop),
     el("div", { class: "row" }, el("div", { class: "panel grow" }, canvas, status),
