@@ -186,7 +186,7 @@ def register(app: typer.Typer) -> None:
                fx: float = typer.Option(None, help="Focal length in pixels (default: 1.2 x image width)."),
                cx: float = typer.Option(None, help="Principal point x (default: the image centre)."),
                cy: float = typer.Option(None, help="Principal point y (default: the image centre)."),
-               config: str = typer.Option("default", help="Tracker preset (default, kitti) or a JSON file."),
+               config: str = typer.Option("default", help="Tracker preset (default, kitti, kitti-mono) or a JSON file."),
                set_: list[str] = typer.Option([], "--set", help="Tracker setting key=value (repeatable)."),
                fps: float = typer.Option(0.0, help="Send rate; 0: the video's rate, or as fast as the service "
                                                    "takes frames for folders and DETS.csv."),

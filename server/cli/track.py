@@ -12,7 +12,7 @@ import typer
 FILL_GAPS = typer.Option(0, "--fill-gaps", min=0, help="fill holes of up to N frames inside a track by "
                          "interpolation (0: off; the JSON format marks filled boxes)")
 BACKFILL = typer.Option(False, "--backfill", help="also report each track's detections from before it was confirmed")
-CONFIG = typer.Option("default", "--config", help="preset (default, kitti) or a JSON file of settings")
+CONFIG = typer.Option("default", "--config", help="preset (default, kitti, kitti-mono) or a JSON file of settings")
 ABLATION = typer.Option(None, "--ablation", help="one of the paper's ablation rows")
 SETTINGS = typer.Option([], "--set", help="override one setting, e.g. --set alpha=0.3")
 
