@@ -22,8 +22,9 @@ EXPECTED_QUALITY = (
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    def demo(workdir: Path = typer.Option(None, help="Where the generated clips, the API key and the 3D scene are "
-                                               "written (default: demo/ under P3D_DATA_DIR, beside the database)."),
+    def demo(workdir: Path | None = typer.Option(None, help="Where the generated clips, the API key and the 3D scene "
+                                                      "are written (default: demo/ under P3D_DATA_DIR, beside the "
+                                                      "database)."),
              train_clips: int = typer.Option(4, min=1, help="Synthetic training clips (one more is held out)."),
              frames: int = typer.Option(40, min=8, help="Frames per clip."),
              steps: int = typer.Option(1000, min=1, help="At most this many training steps per stage (4 stages)."),

@@ -216,8 +216,8 @@ def test_run_page_shows_metrics_and_exports(browser: object, service: Service, r
     keep(page, "run")
 
 
-def test_models_page_lists_a_model_with_its_checkpoint_and_a_stream_link(browser: object, service: Service,
-                                                                         tmp_path: Path) -> None:
+def test_models_page_lists_downloads_streams_with_and_deletes_a_model(browser: object, service: Service,
+                                                                      tmp_path: Path) -> None:
     import torch
 
     from model.nets import NetConfig, P3DTrackModel, save_checkpoint
