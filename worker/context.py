@@ -18,10 +18,10 @@ from server.storage import Storage
 from worker.jobs.base import JobCancelled, JobFailed
 
 
-def same_stage(a: str, b: str) -> bool:
+def stage_key(stage: str) -> str:
     """Stages that differ only in their counters ("tracking frame 35/40") are one entry of the stage log,
     which keeps the latest text and when the first began."""
-    return re.sub(r"\d+", "#", a) == re.sub(r"\d+", "#", b)
+    return re.sub(r"\d+", "#", stage)
 
 
 def stage_entry(stage: str, progress: float) -> dict[str, object]:
@@ -36,7 +36,7 @@ class RunnerContext:
     storage: Storage
     min_interval_s: float = 0.2  # progress writes closer together than this are dropped (but the last)
     _last_write: float = field(default=0.0, init=False, repr=False)
-    _last_stage: str = field(default="starting", init=False, repr=False)  # as the runner's claim logs it
+    _last_key: str = field(default="starting", init=False, repr=False)  # as the runner's claim logs it
 
     @contextmanager
     def session(self) -> Iterator[Session]:
@@ -47,10 +47,11 @@ class RunnerContext:
         """Per-frame calls are fine: the database sees at most one write per `min_interval_s`, and every
         new stage, which also goes to the job's stage log."""
         now = time.monotonic()
-        new_stage = not same_stage(stage, self._last_stage)
+        key = stage_key(stage)
+        new_stage = key != self._last_key
         if fraction < 1.0 and not new_stage and now - self._last_write < self.min_interval_s:
             return
-        self._last_write, self._last_stage = now, stage
+        self._last_write, self._last_key = now, key
         with session_scope() as session:
             job = session.get(Job, self.job_id)
             if job is None or job.state == "cancelled":

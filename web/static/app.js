@@ -50,6 +50,9 @@ export async function api(path, { method = "GET", body, raw = false } = {}) {
 // List endpoints may answer a bare list or a page object; the pages only need the rows.
 export const rows = (resp) => (Array.isArray(resp) ? resp : resp?.items ?? resp?.results ?? []);
 
+// The team's models, newest first (the models page and the stream page's choice).
+export const teamModels = async () => rows(await api("/v1/models")).sort((a, b) => b.id - a.id);
+
 export async function blobUrl(path) {
   const res = await api(path, { raw: true });
   return URL.createObjectURL(await res.blob());

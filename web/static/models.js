@@ -1,6 +1,6 @@
 // Models: the team's trained or uploaded networks, what each learned from and how its training ended,
 // with its checkpoint, a live stream to track with it, and deletion.
-import { api, download, el, fmt, rows, shell, when } from "/web/app.js";
+import { api, download, el, fmt, shell, teamModels, when } from "/web/app.js";
 
 // The last loss of each stage the network learned: the detector's total, the 3D centres' L3D, the matching's F1.
 const LOSSES = [["det", "total", "det loss"], ["3drl", "3d", "L3D"], ["assoc", "match_f1", "match F1"]];
@@ -8,8 +8,9 @@ const LOSSES = [["det", "total", "det loss"], ["3drl", "3d", "L3D"], ["assoc", "
 function modelTable(models, onDeleted) {
   if (!models.length) return el("div", { class: "empty" }, "No models yet: submit a train job or upload a checkpoint.");
   return el("table", { class: "data", "data-testid": "model-table" },
-    el("thead", {}, el("tr", {}, ["ID", "Name", "Network", "Clips", "Steps", ...LOSSES.map(([, , h]) => h), "Job",
-      "Created", ""].map((h, i) => el("th", { class: i >= 4 && i <= 7 ? "num" : null }, h)))),
+    el("thead", {}, el("tr", {}, ["ID", "Name", "Network", "Clips"].map((h) => el("th", {}, h)),
+      ["Steps", ...LOSSES.map(([, , h]) => h)].map((h) => el("th", { class: "num" }, h)),
+      ["Job", "Created", ""].map((h) => el("th", {}, h)))),
     el("tbody", {}, models.map((m) => {
       const losses = m.metrics?.losses ?? {};
       return el("tr", { "data-model": m.id },
@@ -34,7 +35,7 @@ function modelTable(models, onDeleted) {
 
 shell("models", async (main) => {
   const show = async () => {
-    const models = rows(await api("/v1/models")).sort((a, b) => b.id - a.id);
+    const models = await teamModels();
     main.replaceChildren(el("h1", {}, "Models"), el("div", { class: "panel" }, modelTable(models, show)));
   };
   await show();

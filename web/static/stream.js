@@ -1,7 +1,7 @@
 // Live tracking: stream a local video file or the webcam to WS /v1/streams and draw the returned boxes.
 // The protocol is docs/streaming.md; this page keeps at most `queue_size` frames in flight, so the
 // service never has to drop one, and draws every answer on the very frame it belongs to.
-import { api, apiKey, el, param, rows, shell } from "/web/app.js";
+import { api, apiKey, el, param, shell, teamModels } from "/web/app.js";
 import { css, trackColor } from "/web/colors.js";
 
 const HEADER_BYTES = 20;
@@ -200,7 +200,7 @@ shell("stream", async (main) => {
 
   // The team's models, newest first (or the one the address names, `?model=N`).
   async function listModels() {
-    const models = rows(await api("/v1/models")).sort((a, b) => b.id - a.id);
+    const models = await teamModels();
     model.replaceChildren(...(models.length
       ? models.map((m) => el("option", { value: m.id }, `${m.id} · ${m.name} (${new Date(m.created_at).toLocaleDateString()})`))
       : [el("option", { value: "" }, "no model yet: train or upload one")]));
