@@ -1,6 +1,6 @@
 """Where clips, frames and artefacts live: one small interface, a local folder or an S3-compatible store.
 
-Keys are `/`-separated relative paths (`clips/{id}/frames/image_02/000000.png`, `runs/{id}/...`,
+Keys are `/`-separated relative paths (`clips/{id}/frames/image_02/000000.png`, `jobs/{id}/...`,
 `models/{id}/checkpoint.pt`, `pseudolabels/{job_id}/points.ply`). Writes are atomic (a reader
 never sees half a file), so a failed ingest or job leaves either the old object or none.
 """

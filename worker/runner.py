@@ -33,19 +33,18 @@ log = logging.getLogger(__name__)
 
 
 def job_prefixes(job_id: int) -> list[str]:
-    """Storage prefixes a job may write under, besides those of the runs and models it creates."""
+    """Storage prefixes a job may write under, besides those of the models it creates."""
     return [f"jobs/{job_id}/", f"pseudolabels/{job_id}/"]
 
 
 def delete_outputs(storage: Storage, job_id: int) -> None:
     """Remove everything a (partial) earlier attempt of the job wrote: rows first, then files."""
     with session_scope() as session:
-        run_ids = session.scalars(select(TrackRun.id).where(TrackRun.job_id == job_id)).all()
         model_ids = session.scalars(select(ModelVersion.id).where(ModelVersion.job_id == job_id)).all()
         session.execute(delete(PseudoLabel).where(PseudoLabel.job_id == job_id))
         session.execute(delete(TrackRun).where(TrackRun.job_id == job_id))
         session.execute(delete(ModelVersion).where(ModelVersion.job_id == job_id))
-    for prefix in [*job_prefixes(job_id), *(f"runs/{i}/" for i in run_ids), *(f"models/{i}/" for i in model_ids)]:
+    for prefix in [*job_prefixes(job_id), *(f"models/{i}/" for i in model_ids)]:
         storage.delete_prefix(prefix)
 
 

@@ -26,7 +26,7 @@ import redis
 import redis.asyncio as aioredis
 from celery import Celery
 from pydantic import BaseModel, ValidationError
-from sqlalchemy import delete, insert
+from sqlalchemy import delete, insert, select
 
 from model.formats.errors import FormatError
 from model.track.config import make_config
@@ -403,7 +403,7 @@ class RunRecorder:
         self.r, self.keys, self.run_id, self.classes, self.flushed = client, keys, run_id, classes, flushed
 
     def flush(self, last_frame: int) -> None:
-        from server.db.models import TrackBox
+        from server.db.models import TrackBox, TrackRun
         from server.db.session import session_scope
 
         bodies = self.r.lrange(self.keys.rows, 0, -1)
@@ -418,9 +418,12 @@ class RunRecorder:
                              "score": t["score"], "x1": x1, "y1": y1, "x2": x2, "y2": y2, "cx": cam[0],
                              "cy": cam[1], "cz": cam[2], "wx": world[0], "wy": world[1], "wz": world[2]})
         with session_scope() as session:
-            session.execute(delete(TrackBox).where(TrackBox.run_id == self.run_id, TrackBox.frame > self.flushed))
-            if rows:
-                session.execute(insert(TrackBox), rows)
+            # The row lock keeps a concurrent DELETE /v1/runs/{id} out until the batch is in; once the run
+            # is deleted, its rows are dropped here and the stream goes on unsaved.
+            if session.scalar(select(TrackRun.id).where(TrackRun.id == self.run_id).with_for_update()) is not None:
+                session.execute(delete(TrackBox).where(TrackBox.run_id == self.run_id, TrackBox.frame > self.flushed))
+                if rows:
+                    session.execute(insert(TrackBox), rows)
         with self.r.pipeline(transaction=True) as pipe:
             pipe.ltrim(self.keys.rows, len(bodies), -1)
             pipe.hset(self.keys.snapshot, "flushed", last_frame)

@@ -1,17 +1,18 @@
-"""Route dependencies: a DB session per request, the calling team, and team-scoped lookups."""
+"""Route dependencies: a DB session per request, the calling team, and team-scoped lookups and checks."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Annotated, TypeVar
 
 from fastapi import Depends, HTTPException, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.auth import team_for_key
 from server.config import Settings, get_settings
-from server.db.models import Team
+from server.db.models import JOB_FINAL_STATES, Job, Team
 from server.db.session import new_session
 from server.storage import Storage, get_storage
 
@@ -48,6 +49,17 @@ def owned(session: Session, model: type[T], obj_id: int, team: Team) -> T:
     if obj is None or getattr(obj, "team_id", None) != team.id:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"{model.__name__} {obj_id} not found")
     return obj
+
+
+def refuse_while_used(session: Session, team: Team, what: str, uses: Callable[[dict], bool]) -> None:
+    """409 while an unfinished job of the team reads or writes `what` (`uses` gets each job's params and
+    id): deleting it under the job would fail the job halfway. The error names the jobs to cancel or wait for."""
+    jobs = session.scalars(select(Job).where(Job.team_id == team.id, Job.state.not_in(JOB_FINAL_STATES))
+                           .order_by(Job.id))
+    busy = [job for job in jobs if uses({**(job.params or {}), "job_id": job.id})]
+    if busy:
+        names = ", ".join(f"{job.kind} job {job.id} ({job.state})" for job in busy)
+        raise HTTPException(status.HTTP_409_CONFLICT, f"{what} is in use by {names}: cancel it or let it finish first")
 
 
 SessionDep = Annotated[Session, Depends(db_session)]

@@ -81,6 +81,31 @@ def test_progress_stream_and_cancel(api_client: TestClient, auth_headers: dict, 
     assert get_storage().list(f"jobs/{job_id}/") == []
 
 
+def test_what_a_running_job_uses_is_not_deleted_under_it(api_client: TestClient, auth_headers: dict,
+                                                        tiny_video: Callable, wait_job: Callable, tmp_path: Path) -> None:
+    """A clip a job reads and a run a job writes are refused with the job named; once it ends, they go."""
+    clip_id = _clip(api_client, auth_headers, tiny_video(tmp_path / "v.mp4", frames=6))
+    slow = {"clip_id": clip_id, "frame_delay_s": 2.0}
+    job_id = api_client.post("/v1/jobs", headers=auth_headers, json={"kind": "probe", "params": slow}).json()["id"]
+    with session_scope() as session:  # as a track job's run is, while the job fills it
+        job = session.get(Job, job_id)
+        written = TrackRun(team_id=job.team_id, clip_id=clip_id, job_id=job_id)
+        session.add(written)
+        session.flush()
+        run_id = written.id
+    for path in (f"/v1/clips/{clip_id}", f"/v1/runs/{run_id}"):
+        refused = api_client.delete(path, headers=auth_headers)
+        assert refused.status_code == 409, refused.text
+        assert f"probe job {job_id} (" in refused.json()["detail"] and "cancel it" in refused.json()["detail"]
+    assert api_client.get(f"/v1/clips/{clip_id}", headers=auth_headers).status_code == 200
+    assert api_client.get(f"/v1/runs/{run_id}", headers=auth_headers).status_code == 200
+    api_client.delete(f"/v1/jobs/{job_id}", headers=auth_headers)
+    assert wait_job(api_client, auth_headers, job_id)["state"] == "cancelled"
+    for path in (f"/v1/runs/{run_id}", f"/v1/clips/{clip_id}"):
+        assert api_client.delete(path, headers=auth_headers).status_code == 204
+        assert api_client.get(path, headers=auth_headers).status_code == 404
+
+
 def test_job_failure_is_reported(api_client: TestClient, auth_headers: dict, run_job: Callable,
                                  tiny_video: Callable, tmp_path: Path) -> None:
     clip_id = _clip(api_client, auth_headers, tiny_video(tmp_path / "v.mp4", frames=3))

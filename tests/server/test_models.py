@@ -69,3 +69,28 @@ def test_cli_import_records_the_recipe_metrics(embedded_env: object, checkpoint:
     assert bad.exit_code == 2 and "metrics.json" in bad.output
     assert "no team named" in runner.invoke(app, ["model", "import", str(checkpoint), "--team", "nobody",
                                                   "--name", "x"]).output
+
+
+def test_a_model_a_job_uses_is_kept_until_the_job_ends(api_client: TestClient, auth_headers: dict[str, str],
+                                                       checkpoint: Path) -> None:
+    """A track job running on another worker (its row, as that worker leaves it) holds the model."""
+    from server.db.models import Job, ModelVersion
+    from server.db.session import session_scope
+    from server.storage import get_storage
+
+    with checkpoint.open("rb") as f:
+        version = api_client.post("/v1/models", headers=auth_headers, files={"file": ("model.pt", f)},
+                                  data={"name": "busy"}).json()
+    with session_scope() as session:
+        job = Job(team_id=session.get(ModelVersion, version["id"]).team_id, kind="track", state="running",
+                  params={"clip_id": 1, "model_version_id": version["id"]})
+        session.add(job)
+        session.flush()
+        job_id = job.id
+    refused = api_client.delete(f"/v1/models/{version['id']}", headers=auth_headers)
+    assert refused.status_code == 409 and f"track job {job_id} (running)" in refused.json()["detail"]
+    assert get_storage().list(f"models/{version['id']}/")
+    with session_scope() as session:
+        session.get(Job, job_id).state = "succeeded"
+    assert api_client.delete(f"/v1/models/{version['id']}", headers=auth_headers).status_code == 204
+    assert not get_storage().list(f"models/{version['id']}/")

@@ -70,6 +70,28 @@ def test_resume_after_disconnect_keeps_ids_and_the_saved_run(service, run) -> No
     assert other.status_code == 404
 
 
+
+def test_a_saved_streams_run_deleted_mid_stream_goes_and_the_stream_goes_on(service, run) -> None:
+    http = service.url.replace("ws://", "http://")
+    headers = {"Authorization": f"Bearer {service.key}"}
+
+    async def main() -> tuple:
+        client = await connect(service.url, service.key, save=True)
+        run_id = client.started["run_id"]
+        before = await frames_answered(client, range(5), 2)
+        deleted = await asyncio.to_thread(httpx2.delete, f"{http}/v1/runs/{run_id}", headers=headers)
+        after = await frames_answered(client, range(5, 10), 2)
+        await client.end()
+        return run_id, deleted.status_code, before, after, (await answers(client))[-1]
+
+    run_id, deleted, before, after, ended = run(main())
+    assert deleted == 204
+    assert ids(before) == [[1, 2]] * 5 and ids(after) == [[1, 2]] * 5
+    assert ended == {"type": "ended", "frames": 10, "dropped": 0, "run_id": run_id}
+    assert httpx2.get(f"{http}/v1/runs/{run_id}", headers=headers).status_code == 404
+    with session_scope() as session:
+        assert session.scalar(select(func.count()).where(TrackBox.run_id == run_id)) == 0
+
 def test_a_stream_whose_worker_dies_is_resumed_elsewhere(service, run, monkeypatch) -> None:
     """The first worker is a separate process, killed mid-stream; the API process re-dispatches."""
     import server.api.routes.streams as routes

@@ -243,10 +243,47 @@ def test_models_page_lists_downloads_streams_with_and_deletes_a_model(browser: o
     assert page.get_by_test_id("model-version").input_value() == str(model_id)
     page.goto("/web/models.html")
     page.on("dialog", lambda dialog: dialog.accept())
-    row.get_by_test_id("delete-model").click()
+    row.get_by_test_id("delete").click()
     row.wait_for(state="detached")
     with api(service) as client:
         assert client.get(f"/v1/models/{model_id}").status_code == 404
+
+
+def test_runs_and_clips_pages_delete_after_asking(browser: object, service: Service) -> None:
+    from server.db.models import Clip, TrackBox, TrackRun
+    from server.db.session import session_scope
+
+    with api(service) as client:
+        response = client.post("/v1/clips", files={"file": ("spare.zip", kitti_zip(), "application/zip")},
+                               data={"name": "spare"})
+    assert response.status_code == 201, response.text
+    spare = response.json()
+    with session_scope() as session:
+        streamed = TrackRun(team_id=session.get(Clip, spare["id"]).team_id, clip_id=spare["id"], source="stream")
+        session.add(streamed)
+        session.flush()
+        session.add(TrackBox(run_id=streamed.id, frame=0, track_id=1, cls="Car", score=0.9, x1=1, y1=2, x2=30, y2=40))
+        run_id = streamed.id
+    page = open_page(browser, service)
+    answers = iter([False, True, True])  # the first confirmation is declined
+    page.on("dialog", lambda dialog: dialog.accept() if next(answers) else dialog.dismiss())
+    page.goto("/web/runs.html")
+    listed = page.locator(f"tr[data-run='{run_id}']")
+    listed.get_by_test_id("delete").click()
+    page.wait_for_timeout(300)
+    assert listed.count() == 1 and page.url.endswith("/web/runs.html")  # declined: nothing happened
+    page.goto(f"/web/run.html?id={run_id}")
+    page.get_by_test_id("delete").click()
+    page.wait_for_url("**/web/runs.html")
+    page.locator("main .panel").wait_for()  # the list, or "No runs yet"
+    assert listed.count() == 0
+    page.goto("/web/clips.html")
+    page.locator(f"tr[data-clip='{spare['id']}']").get_by_test_id("delete").click()
+    page.locator(f"tr[data-clip='{spare['id']}']").wait_for(state="detached")
+    with api(service) as client:
+        assert client.get(f"/v1/runs/{run_id}").status_code == 404
+        assert client.get(f"/v1/clips/{spare['id']}").status_code == 404
+    keep(page, "clips-after-delete")
 
 
 def test_clip_page_draws_a_runs_boxes(browser: object, service: Service, clip: dict, run: dict) -> None:

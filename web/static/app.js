@@ -117,6 +117,18 @@ export function showError(container, error) {
   container.replaceChildren(el("div", { class: "error", "data-testid": "error" }, error.message || String(error)));
 }
 
+// A Delete button for one row: asks `question` first, and on a refusal (a job still using what would go)
+// says the server's reason.
+export function deleteButton(what, path, question, onDeleted) {
+  return el("button", { class: "danger", "data-testid": "delete", onclick: async (event) => {
+    event.stopPropagation();
+    if (!confirm(question)) return;
+    try { await api(path, { method: "DELETE" }); }
+    catch (error) { alert(`${what} was not deleted: ${error.message}`); return; }
+    onDeleted();
+  } }, "Delete");
+}
+
 // The page shell: navigation and the API key field. `load` runs once a key is known and again when it changes.
 export function shell(active, load) {
   const input = el("input", { type: "password", autocomplete: "off", placeholder: "API key (p3d_...)", value: apiKey(), "aria-label": "API key",

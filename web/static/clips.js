@@ -1,5 +1,5 @@
-// Clips: the team's clips and an upload form with progress.
-import { api, authHeaders, badge, el, fmt, rows, shell, showError, when, ApiError } from "/web/app.js";
+// Clips: the team's clips, an upload form with progress, and deletion.
+import { api, authHeaders, badge, deleteButton, el, fmt, rows, shell, showError, when, ApiError } from "/web/app.js";
 
 function uploadForm(onDone) {
   const file = el("input", { type: "file", name: "file", required: true, accept: ".mp4,.avi,.mkv,.mov,.zip",
@@ -53,22 +53,25 @@ function uploadForm(onDone) {
     form, message);
 }
 
-function clipTable(clips) {
+function clipTable(clips, onDeleted) {
   if (!clips.length) return el("div", { class: "empty" }, "No clips yet: upload one above.");
   return el("table", { class: "data", "data-testid": "clip-table" },
     el("thead", {}, el("tr", {}, ["ID", "Name", "Source", "Frames", "Size", "FPS", "Labels", "Poses", "Status",
-      "Created"].map((h, i) => el("th", { class: i === 3 || i === 5 || i === 6 ? "num" : null }, h)))),
+      "Created", ""].map((h, i) => el("th", { class: i === 3 || i === 5 || i === 6 ? "num" : null }, h)))),
     el("tbody", {}, clips.map((c) => el("tr", { class: "link", "data-clip": c.id,
       onclick: () => { location.href = `/web/clip.html?id=${c.id}`; } },
     el("td", { class: "mono" }, c.id), el("td", {}, el("a", { href: `/web/clip.html?id=${c.id}` }, c.name)),
     el("td", {}, c.source_kind), el("td", { class: "num" }, c.num_frames), el("td", {}, `${c.width}×${c.height}`),
     el("td", { class: "num" }, fmt(c.fps, 1)), el("td", { class: "num" }, c.num_annotations ?? "—"),
-    el("td", {}, c.has_poses ? "yes" : "—"), el("td", {}, badge(c.status)), el("td", { class: "muted" }, when(c.created_at))))));
+    el("td", {}, c.has_poses ? "yes" : "—"), el("td", {}, badge(c.status)), el("td", { class: "muted" }, when(c.created_at)),
+    el("td", {}, deleteButton(`Clip ${c.id}`, `/v1/clips/${c.id}`,
+      `Delete clip ${c.id} (${c.name}) with its frames, annotations and pseudo labels? Its runs stay, without a clip.`,
+      onDeleted))))));
 }
 
 shell("clips", async (main) => {
   const list = el("div", { class: "panel" }, el("h2", {}, "Clips"), el("div", { class: "empty" }, "Loading…"));
-  const refresh = async () => list.replaceChildren(el("h2", {}, "Clips"), clipTable(rows(await api("/v1/clips"))));
+  const refresh = async () => list.replaceChildren(el("h2", {}, "Clips"), clipTable(rows(await api("/v1/clips")), refresh));
   main.replaceChildren(el("h1", {}, "Clips"), uploadForm(() => refresh().catch((e) => showError(list, e))), list);
   await refresh();
 });

@@ -1,6 +1,6 @@
 // Models: the team's trained or uploaded networks, what each learned from and how its training ended,
 // with its checkpoint, a live stream to track with it, and deletion.
-import { api, download, el, fmt, shell, teamModels, when } from "/web/app.js";
+import { deleteButton, download, el, fmt, shell, teamModels, when } from "/web/app.js";
 
 // The last loss of each stage the network learned: the detector's total, the 3D centres' L3D, the matching's F1.
 const LOSSES = [["det", "total", "det loss"], ["3drl", "3d", "L3D"], ["assoc", "match_f1", "match F1"]];
@@ -24,12 +24,8 @@ function modelTable(models, onDeleted) {
           el("a", { class: "button secondary", href: `/web/stream.html?model=${m.id}` }, "Stream"), " ",
           el("button", { class: "secondary", "data-testid": "checkpoint",
             onclick: () => download(`/v1/models/${m.id}/checkpoint`, `model-${m.id}.pt`) }, "Checkpoint"), " ",
-          el("button", { class: "danger", "data-testid": "delete-model", onclick: async () => {
-            if (!confirm(`Delete model ${m.id} (${m.name}) and its checkpoint? Its runs stay, without a model.`)) return;
-            try { await api(`/v1/models/${m.id}`, { method: "DELETE" }); }
-            catch (error) { alert(`Model ${m.id} was not deleted: ${error.message}`); return; }
-            onDeleted();
-          } }, "Delete")));
+          deleteButton(`Model ${m.id}`, `/v1/models/${m.id}`,
+            `Delete model ${m.id} (${m.name}) and its checkpoint? Its runs stay, without a model.`, onDeleted)));
     })));
 }
 

@@ -1,5 +1,5 @@
 // One run: metrics tables and plots, exports (tracks and the 3D scene) and the way to the viewers.
-import { api, download, el, param, shell, showError, when } from "/web/app.js";
+import { api, deleteButton, download, el, param, shell, showError, when } from "/web/app.js";
 import { metricsPanels } from "/web/metrics.js";
 
 const TRACK_FORMATS = [["kitti", "txt"], ["mot", "txt"], ["json", "json"]];
@@ -21,6 +21,8 @@ shell("runs", async (main) => {
     try { window.open((await api(`/v1/viewer/runs/${id}/live`, { method: "POST" })).url, "_blank"); }
     catch (error) { showError(message, error); }
   } }, "Open 3D viewer");
+  const remove = deleteButton(`Run ${id}`, `/v1/runs/${id}`, `Delete run ${id} and its tracks?`,
+    () => { location.href = "/web/runs.html"; });
   main.replaceChildren(
     el("h1", {}, `Run ${id}`),
     el("div", { class: "row" },
@@ -31,7 +33,8 @@ shell("runs", async (main) => {
           el("dt", {}, "Source"), el("dd", {}, run.source),
           el("dt", {}, "Model"), el("dd", {}, run.model_version_id ?? "—"),
           el("dt", {}, "Job"), el("dd", {}, run.job_id != null ? el("a", { href: `/web/job.html?id=${run.job_id}` }, run.job_id) : "—"),
-          el("dt", {}, "Created"), el("dd", {}, when(run.created_at)))),
+          el("dt", {}, "Created"), el("dd", {}, when(run.created_at))),
+        el("div", { class: "controls" }, remove)),
       el("div", { class: "panel grow" }, el("h2", {}, "View and export"), el("div", { class: "controls" }, open3d), exports,
         el("details", {}, el("summary", { class: "muted" }, "Configuration"),
           el("pre", { class: "mono" }, JSON.stringify(run.config ?? {}, null, 2))))),

@@ -16,7 +16,7 @@ from sqlalchemy import func, select
 
 from model.formats import kitti, mot
 from server import clips, ingest
-from server.api.deps import SessionDep, SettingsDep, StorageDep, TeamDep, owned
+from server.api.deps import SessionDep, SettingsDep, StorageDep, TeamDep, owned, refuse_while_used
 from server.api.schemas import ClipOut, ReplacedOut
 from server.config import Settings
 from server.db.models import Annotation, CameraPose, Clip
@@ -76,7 +76,10 @@ def get_clip(clip_id: int, session: SessionDep, team: TeamDep) -> ClipOut:
 
 @router.delete("/{clip_id}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_clip(clip_id: int, session: SessionDep, team: TeamDep, storage: StorageDep) -> Response:
+    """Delete a clip, its frames, annotations and pseudo labels (its runs stay, without a clip); refused while
+    a job reads it."""
     clip = owned(session, Clip, clip_id, team)
+    refuse_while_used(session, team, f"clip {clip_id}", lambda p: clip_id in p.get("clip_ids", [p.get("clip_id")]))
     session.delete(clip)
     session.commit()
     storage.delete_prefix(clips.clip_prefix(clip_id))

@@ -1,13 +1,13 @@
-"""Tracking runs: list, inspect, their boxes by frame range, exports (MOTChallenge, KITTI, JSON)."""
+"""Tracking runs: list, inspect, their boxes by frame range, exports (MOTChallenge, KITTI, JSON), deletion."""
 
 from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, HTTPException, Query, Response
+from fastapi import APIRouter, HTTPException, Query, Response, status
 from sqlalchemy import select
 
-from server.api.deps import SessionDep, TeamDep, owned
+from server.api.deps import SessionDep, TeamDep, owned, refuse_while_used
 from server.api.schemas_runs import RunOut, TrackBoxOut
 from server.db.models import TrackBox, TrackRun
 
@@ -27,6 +27,17 @@ def list_runs(session: SessionDep, team: TeamDep, clip_id: int | None = None,
 @router.get("/{run_id}", response_model=RunOut)
 def get_run(run_id: int, session: SessionDep, team: TeamDep) -> TrackRun:
     return owned(session, TrackRun, run_id, team)
+
+
+@router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_run(run_id: int, session: SessionDep, team: TeamDep) -> Response:
+    """Delete a run and its boxes. Refused while a job still writes to it (the track job filling it, an
+    evaluate job scoring it): cancel the job first. A live stream's run may go; the stream stops saving."""
+    run = owned(session, TrackRun, run_id, team)
+    refuse_while_used(session, team, f"run {run_id}", lambda p: p["job_id"] == run.job_id or p.get("run_id") == run_id)
+    session.delete(run)
+    session.commit()
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
 def _frame_range(frame_from: int | None, frame_to: int | None) -> None:

@@ -11,7 +11,7 @@ from fastapi.responses import Response
 from pydantic import BaseModel
 from sqlalchemy import select
 
-from server.api.deps import SessionDep, SettingsDep, StorageDep, TeamDep, owned
+from server.api.deps import SessionDep, SettingsDep, StorageDep, TeamDep, owned, refuse_while_used
 from server.api.schemas import ModelVersionOut, TeamOut
 from server.auth import issue_key
 from server.db.models import ModelVersion
@@ -70,7 +70,11 @@ def get_checkpoint(model_id: int, session: SessionDep, team: TeamDep, storage: S
 
 @router.delete("/models/{model_id}", status_code=status.HTTP_204_NO_CONTENT, tags=["models"])
 def delete_model(model_id: int, session: SessionDep, team: TeamDep, storage: StorageDep) -> Response:
-    session.delete(owned(session, ModelVersion, model_id, team))
+    """Delete a model and its checkpoint (its runs stay, without a model); refused while a job uses it."""
+    model = owned(session, ModelVersion, model_id, team)
+    refuse_while_used(session, team, f"model {model_id}",
+                      lambda p: model_id in (p.get("model_version_id"), p.get("init_model_version_id")))
+    session.delete(model)
     session.commit()
     storage.delete_prefix(f"models/{model_id}/")
     return Response(status_code=status.HTTP_204_NO_CONTENT)
