@@ -19,13 +19,14 @@ def _hash(key: str) -> str:
     return hashlib.sha256(key.encode()).hexdigest()
 
 
-def issue_key(session: Session, team: Team) -> str:
-    """Create a key for `team` and return it; it is shown once and cannot be recovered."""
+def issue_key(session: Session, team: Team, label: str | None = None) -> tuple[ApiKey, str]:
+    """Create a key for `team`; returns its row and the key, which is shown once and cannot be recovered."""
     prefix = secrets.token_hex(6)
     key = f"p3d_{prefix}_{secrets.token_urlsafe(32)}"
-    session.add(ApiKey(team_id=team.id, prefix=prefix, key_hash=_hash(key)))
+    row = ApiKey(team_id=team.id, prefix=prefix, key_hash=_hash(key), label=label)
+    session.add(row)
     session.flush()
-    return key
+    return row, key
 
 
 def create_team(session: Session, name: str) -> tuple[Team, str]:
@@ -34,21 +35,43 @@ def create_team(session: Session, name: str) -> tuple[Team, str]:
     team = Team(name=name)
     session.add(team)
     session.flush()
-    return team, issue_key(session, team)
+    return team, issue_key(session, team)[1]
 
 
-def team_for_key(session: Session, key: str) -> Team | None:
+def active_key(session: Session, key: str) -> ApiKey | None:
+    """The unrevoked row of `key`, None for anything else (malformed, unknown, revoked, wrong secret)."""
     parts = key.split("_", 2)
     if len(parts) != 3 or parts[0] != "p3d":
         return None
     row = session.scalar(select(ApiKey).where(ApiKey.prefix == parts[1], ApiKey.revoked_at.is_(None)))
     if row is None or not hmac.compare_digest(row.key_hash, _hash(key)):
         return None
-    return row.team
+    return row
+
+
+def team_for_key(session: Session, key: str) -> Team | None:
+    row = active_key(session, key)
+    return None if row is None else row.team
+
+
+def team_keys(session: Session, team: Team) -> list[ApiKey]:
+    """The team's keys, revoked ones too, newest first."""
+    return list(session.scalars(select(ApiKey).where(ApiKey.team_id == team.id).order_by(ApiKey.id.desc())))
+
+
+def revoke_key(session: Session, row: ApiKey) -> None:
+    """Revoke one key; the team's last active key is refused (ValueError), since a team with none can
+    only get one back from the CLI, and revoking twice changes nothing."""
+    if row.revoked_at is not None:
+        return
+    active = [k for k in team_keys(session, row.team) if k.revoked_at is None]
+    if active == [row]:
+        raise ValueError(f"key {row.prefix} is the team's last active key: issue another one first")
+    row.revoked_at = utcnow()
 
 
 def revoke_keys(session: Session, team: Team) -> int:
-    rows = session.scalars(select(ApiKey).where(ApiKey.team_id == team.id, ApiKey.revoked_at.is_(None))).all()
+    rows = [k for k in team_keys(session, team) if k.revoked_at is None]
     for row in rows:
         row.revoked_at = utcnow()
     return len(rows)

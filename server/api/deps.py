@@ -10,9 +10,9 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.auth import team_for_key
+from server.auth import active_key
 from server.config import Settings, get_settings
-from server.db.models import JOB_FINAL_STATES, Job, Team
+from server.db.models import JOB_FINAL_STATES, ApiKey, Job, Team
 from server.db.session import new_session
 from server.storage import Storage, get_storage
 
@@ -31,16 +31,21 @@ def db_session() -> Iterator[Session]:
         session.close()
 
 
-def current_team(session: Annotated[Session, Depends(db_session)],
-                 credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> Team:
+def current_key(session: Annotated[Session, Depends(db_session)],
+                credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> ApiKey:
+    """The caller's API key row: the team it belongs to, and which key it is (the keys page marks it)."""
     if credentials is None or credentials.scheme.lower() != "bearer":
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "missing 'Authorization: Bearer <key>' header",
                             headers={"WWW-Authenticate": "Bearer"})
-    team = team_for_key(session, credentials.credentials)
-    if team is None:
+    row = active_key(session, credentials.credentials)
+    if row is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "unknown or revoked API key",
                             headers={"WWW-Authenticate": "Bearer"})
-    return team
+    return row
+
+
+def current_team(key: Annotated[ApiKey, Depends(current_key)]) -> Team:
+    return key.team
 
 
 def owned(session: Session, model: type[T], obj_id: int, team: Team) -> T:
@@ -64,5 +69,6 @@ def refuse_while_used(session: Session, team: Team, what: str, uses: Callable[[d
 
 SessionDep = Annotated[Session, Depends(db_session)]
 TeamDep = Annotated[Team, Depends(current_team)]
+KeyDep = Annotated[ApiKey, Depends(current_key)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StorageDep = Annotated[Storage, Depends(get_storage)]

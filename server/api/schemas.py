@@ -18,6 +18,26 @@ class TeamOut(Out):
     created_at: datetime
 
 
+class KeyIn(BaseModel):
+    label: str | None = Field(None, min_length=1, max_length=100,
+                              description="which machine or person holds the key, e.g. 'laptop'")
+
+
+class KeyInfoOut(Out):
+    """An API key as listed: never the key itself, which only its creation returns."""
+
+    id: int
+    prefix: str = Field(description="the key's first characters after 'p3d_': how to recognise it")
+    label: str | None
+    created_at: datetime
+    revoked_at: datetime | None
+    current: bool = Field(False, description="the key this request was made with")
+
+
+class KeyOut(KeyInfoOut):
+    key: str = Field(description="the whole key, shown this once")
+
+
 class CameraOut(Out):
     name: str
     fx: float

@@ -59,7 +59,7 @@ def register(app: typer.Typer) -> None:
             from sqlalchemy import select
 
             team = session.scalar(select(Team).where(Team.name == "demo"))
-            key = issue_key(session, team) if team is not None else create_team(session, "demo")[1]
+            key = issue_key(session, team, "demo")[1] if team is not None else create_team(session, "demo")[1]
 
         server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
         thread = threading.Thread(target=server.run, daemon=True)

@@ -1,8 +1,15 @@
-"""`p3dtrack team create|list|key|revoke`: teams and their API keys, straight in the database."""
+"""`p3dtrack team create|list|key|keys|revoke`: teams and their API keys, straight in the database."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import typer
+
+if TYPE_CHECKING:
+    from sqlalchemy.orm import Session
+
+    from server.db.models import Team
 
 
 def register(app: typer.Typer) -> None:
@@ -36,23 +43,63 @@ def register(app: typer.Typer) -> None:
         for team_id, team_name, keys in rows:
             typer.echo(f"{team_id}\t{team_name}\t{keys} key(s)")
 
-    @team.command()
-    def key(name: str = typer.Argument(..., help="Team name."),
-            revoke_others: bool = typer.Option(False, help="Revoke the team's existing keys first.")) -> None:
-        """Print a new API key for an existing team."""
+    def find(session: Session, name: str) -> Team:
+        """The team named `name`, or the CLI's error naming it."""
         from sqlalchemy import select
 
-        from server.auth import issue_key, revoke_keys
         from server.db.models import Team
+
+        row = session.scalar(select(Team).where(Team.name == name))
+        if row is None:
+            raise typer.BadParameter(f"no team named {name!r}", param_hint="NAME")
+        return row
+
+    @team.command()
+    def key(name: str = typer.Argument(..., help="Team name."),
+            label: str = typer.Option(None, help="Which machine or person holds the key, e.g. 'laptop'."),
+            revoke_others: bool = typer.Option(False, help="Revoke the team's existing keys first.")) -> None:
+        """Print a new API key for an existing team (also the way back in for a team with no key left)."""
+        from server.auth import issue_key, revoke_keys
         from server.db.session import session_scope
 
         with session_scope() as session:
-            row = session.scalar(select(Team).where(Team.name == name))
-            if row is None:
-                raise typer.BadParameter(f"no team named {name!r}", param_hint="NAME")
+            row = find(session, name)
             if revoke_others:
                 revoke_keys(session, row)
-            new = issue_key(session, row)
+            new = issue_key(session, row, label)[1]
         typer.echo(new)
+
+    @team.command()
+    def keys(name: str = typer.Argument(..., help="Team name.")) -> None:
+        """The team's keys, newest first: prefix, label, created, and when revoked."""
+        from server.auth import team_keys
+        from server.db.session import session_scope
+
+        with session_scope() as session:
+            for row in team_keys(session, find(session, name)):
+                revoked = f"revoked {row.revoked_at:%Y-%m-%d %H:%M}" if row.revoked_at else "active"
+                typer.echo(f"{row.prefix}\t{row.label or '-'}\t{row.created_at:%Y-%m-%d %H:%M}\t{revoked}")
+
+    @team.command()
+    def revoke(name: str = typer.Argument(..., help="Team name."),
+               prefix: str = typer.Argument(..., help="The key's prefix, as `team keys` lists it.")) -> None:
+        """Revoke one key at once (a leaked or retired one); the team's last active key stays."""
+        from sqlalchemy import select
+
+        from server.auth import revoke_key
+        from server.db.models import ApiKey
+        from server.db.session import session_scope
+
+        with session_scope() as session:
+            team_row = find(session, name)
+            row = session.scalar(select(ApiKey).where(ApiKey.team_id == team_row.id, ApiKey.prefix == prefix))
+            if row is None:
+                raise typer.BadParameter(f"team {name!r} has no key {prefix!r} (see `p3dtrack team keys {name}`)",
+                                         param_hint="PREFIX")
+            try:
+                revoke_key(session, row)
+            except ValueError as error:
+                raise typer.BadParameter(f"{error}: `p3dtrack team key {name}`", param_hint="PREFIX") from None
+        typer.echo(f"revoked {prefix}")
 
     app.add_typer(team, name="team")

@@ -75,6 +75,7 @@ class ApiKey(Base):
     team_id: Mapped[int] = mapped_column(_fk("team.id"), index=True)
     prefix: Mapped[str] = mapped_column(String(32), unique=True)
     key_hash: Mapped[str] = mapped_column(String(200))
+    label: Mapped[str | None] = mapped_column(String(100))  # which machine or person holds it
     created_at: Mapped[datetime] = _created()
     revoked_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     team: Mapped[Team] = relationship()

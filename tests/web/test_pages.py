@@ -286,6 +286,34 @@ def test_runs_and_clips_pages_delete_after_asking(browser: object, service: Serv
     keep(page, "clips-after-delete")
 
 
+def test_team_page_makes_a_labelled_key_shows_it_once_and_revokes_it(browser: object, service: Service) -> None:
+    page = open_page(browser, service)
+    dialogs: list[str] = []
+    page.on("dialog", lambda dialog: (dialogs.append(dialog.message), dialog.accept()))
+    page.goto("/web/team.html")
+    own = page.locator("tr", has_text="this browser")
+    own.wait_for()
+    page.get_by_label("Key label").fill("station")
+    page.get_by_role("button", name="Create key").click()
+    key = page.get_by_test_id("new-key").locator("code").inner_text()
+    assert key.startswith("p3d_") and "shown only this once" in page.get_by_test_id("new-key").inner_text()
+    station = page.locator("tr", has_text="station")
+    station.wait_for()
+    assert key.split("_")[1] in station.inner_text() and key not in page.get_by_test_id("key-table").inner_text()
+    keep(page, "team")
+    station.get_by_test_id("revoke").click()
+    page.locator("tr", has_text="station").filter(has_text="revoked").wait_for()
+    with api(service, key) as client:
+        assert client.get("/v1/team").status_code == 401
+    own.get_by_test_id("revoke").click()  # the team's last active key: refused, and the page says why
+    for _ in range(100):  # its confirmation, then the alert
+        if len(dialogs) == 3:
+            break
+        page.wait_for_timeout(50)
+    assert "This browser uses it" in dialogs[1] and "last active key" in dialogs[2]
+    assert "revoked" not in own.inner_text()
+
+
 def test_clip_page_draws_a_runs_boxes(browser: object, service: Service, clip: dict, run: dict) -> None:
     if runs_api_missing(service, run):
         pytest.skip("GET /v1/runs/{id}/tracks (the tracker's runs API) is not in this tree")

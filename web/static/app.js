@@ -135,7 +135,7 @@ export function shell(active, load) {
     id: "api-key" });
   const save = el("button", { class: "secondary", onclick: () => { setApiKey(input.value.trim()); location.reload(); } },
     "Use key");
-  const nav = [["clips", "Clips"], ["jobs", "Jobs"], ["runs", "Runs"], ["models", "Models"], ["stream", "Live stream"]].map(([page, label]) =>
+  const nav = [["clips", "Clips"], ["jobs", "Jobs"], ["runs", "Runs"], ["models", "Models"], ["stream", "Live stream"], ["team", "Team"]].map(([page, label]) =>
     el("a", { href: `/web/${page}.html`, class: page === active ? "active" : null }, label));
   document.body.prepend(el("header", { class: "top" },
     el("div", { class: "brand" }, "P3D", el("span", {}, "Track")), el("nav", {}, nav),

@@ -6,22 +6,21 @@ import tempfile
 from pathlib import Path
 from typing import Annotated
 
-from fastapi import APIRouter, File, Form, UploadFile, status
+from fastapi import APIRouter, File, Form, HTTPException, UploadFile, status
 from fastapi.responses import Response
-from pydantic import BaseModel
 from sqlalchemy import select
 
-from server.api.deps import SessionDep, SettingsDep, StorageDep, TeamDep, owned, refuse_while_used
-from server.api.schemas import ModelVersionOut, TeamOut
-from server.auth import issue_key
-from server.db.models import ModelVersion
+from server.api.deps import KeyDep, SessionDep, SettingsDep, StorageDep, TeamDep, owned, refuse_while_used
+from server.api.schemas import KeyIn, KeyInfoOut, KeyOut, ModelVersionOut, TeamOut
+from server.auth import issue_key, revoke_key, team_keys
+from server.db.models import ApiKey, ModelVersion
 from server.model_versions import import_checkpoint
 
 router = APIRouter(prefix="/v1", tags=["team"])
 
 
-class KeyOut(BaseModel):
-    key: str
+def _key_info(row: ApiKey, caller: ApiKey) -> KeyInfoOut:
+    return KeyInfoOut.model_validate(row).model_copy(update={"current": row.id == caller.id})
 
 
 @router.get("/team", response_model=TeamOut)
@@ -29,12 +28,31 @@ def whoami(team: TeamDep) -> TeamOut:
     return TeamOut.model_validate(team)
 
 
+@router.get("/team/keys", response_model=list[KeyInfoOut])
+def list_keys(session: SessionDep, caller: KeyDep) -> list[KeyInfoOut]:
+    """The team's keys, newest first, revoked ones too; `current` marks the one this request used."""
+    return [_key_info(row, caller) for row in team_keys(session, caller.team)]
+
+
 @router.post("/team/keys", status_code=status.HTTP_201_CREATED, response_model=KeyOut)
-def new_key(session: SessionDep, team: TeamDep) -> KeyOut:
-    """Another key for the team (shown once), e.g. one per machine."""
-    key = issue_key(session, team)
+def new_key(session: SessionDep, caller: KeyDep, body: KeyIn | None = None) -> KeyOut:
+    """Another key for the team (shown once), e.g. one per machine, labelled to tell them apart."""
+    row, key = issue_key(session, caller.team, body.label if body else None)
     session.commit()
-    return KeyOut(key=key)
+    return KeyOut(**_key_info(row, caller).model_dump(), key=key)
+
+
+@router.delete("/team/keys/{key_id}", response_model=KeyInfoOut)
+def revoke(key_id: int, session: SessionDep, caller: KeyDep) -> KeyInfoOut:
+    """Revoke a key at once (its next request is a 401); the team's last active key is refused (409)."""
+    row = owned(session, ApiKey, key_id, caller.team)
+    try:
+        revoke_key(session, row)
+    except ValueError as error:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(error)) from None
+    session.commit()
+    session.refresh(row)  # as stored, so that revoking again answers the same time
+    return _key_info(row, caller)
 
 
 @router.get("/models", response_model=list[ModelVersionOut], tags=["models"])
