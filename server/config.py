@@ -80,6 +80,7 @@ class StreamSettings(BaseSettings):
     resume_ttl_s: int = 600  # how long a disconnected stream may be resumed
     max_failovers: int = 3
     flush_frames: int = 50  # saved runs: write track boxes to the database every this many frames
+    key_check_s: float = 5.0  # an open stream's API key is checked again this often: a revoked key ends it
     torch_threads: int = 1  # CPU threads per model call: the streams are the parallelism (0: torch's default)
 
     @property

@@ -86,21 +86,25 @@ def test_what_a_running_job_uses_is_not_deleted_under_it(api_client: TestClient,
     """A clip a job reads and a run a job writes are refused with the job named; once it ends, they go."""
     clip_id = _clip(api_client, auth_headers, tiny_video(tmp_path / "v.mp4", frames=6))
     slow = {"clip_id": clip_id, "frame_delay_s": 2.0}
-    job_id = api_client.post("/v1/jobs", headers=auth_headers, json={"kind": "probe", "params": slow}).json()["id"]
-    with session_scope() as session:  # as a track job's run is, while the job fills it
-        job = session.get(Job, job_id)
-        written = TrackRun(team_id=job.team_id, clip_id=clip_id, job_id=job_id)
-        session.add(written)
+    probe_id = api_client.post("/v1/jobs", headers=auth_headers, json={"kind": "probe", "params": slow}).json()["id"]
+    with session_scope() as session:  # a run, and an evaluate job scoring it on another worker (its row)
+        team_id = session.get(Job, probe_id).team_id
+        scored = TrackRun(team_id=team_id, clip_id=clip_id)
+        session.add(scored)
         session.flush()
-        run_id = written.id
-    for path in (f"/v1/clips/{clip_id}", f"/v1/runs/{run_id}"):
+        evaluate = Job(team_id=team_id, kind="evaluate", state="running", params={"run_id": scored.id})
+        session.add(evaluate)
+        session.flush()
+        run_id, evaluate_id = scored.id, evaluate.id
+    for path, job_id in ((f"/v1/clips/{clip_id}", probe_id), (f"/v1/runs/{run_id}", evaluate_id)):
         refused = api_client.delete(path, headers=auth_headers)
         assert refused.status_code == 409, refused.text
-        assert f"probe job {job_id} (" in refused.json()["detail"] and "cancel it" in refused.json()["detail"]
-    assert api_client.get(f"/v1/clips/{clip_id}", headers=auth_headers).status_code == 200
-    assert api_client.get(f"/v1/runs/{run_id}", headers=auth_headers).status_code == 200
-    api_client.delete(f"/v1/jobs/{job_id}", headers=auth_headers)
-    assert wait_job(api_client, auth_headers, job_id)["state"] == "cancelled"
+        assert f"job {job_id} (" in refused.json()["detail"] and "cancel it" in refused.json()["detail"]
+        assert api_client.get(path, headers=auth_headers).status_code == 200
+    api_client.delete(f"/v1/jobs/{probe_id}", headers=auth_headers)
+    with session_scope() as session:
+        session.get(Job, evaluate_id).state = "succeeded"
+    assert wait_job(api_client, auth_headers, probe_id)["state"] == "cancelled"
     for path in (f"/v1/runs/{run_id}", f"/v1/clips/{clip_id}"):
         assert api_client.delete(path, headers=auth_headers).status_code == 204
         assert api_client.get(path, headers=auth_headers).status_code == 404

@@ -71,6 +71,36 @@ def test_resume_after_disconnect_keeps_ids_and_the_saved_run(service, run) -> No
 
 
 
+def test_revoking_an_open_streams_key_ends_it_and_another_key_resumes_it(service, run, monkeypatch) -> None:
+    from server.auth import issue_key
+    from server.config import stream_settings
+    from server.db.models import Team
+
+    monkeypatch.setenv("P3D_STREAM_KEY_CHECK_S", "0.2")
+    stream_settings.cache_clear()
+    with session_scope() as session:
+        row, leaked = issue_key(session, session.get(Team, service.team_id), "leaked")
+        key_id = row.id
+    http = service.url.replace("ws://", "http://")
+
+    async def main() -> tuple:
+        client = await connect(service.url, leaked)
+        before = await frames_answered(client, range(3), 2)
+        revoked = await asyncio.to_thread(httpx2.delete, f"{http}/v1/team/keys/{key_id}",
+                                          headers={"Authorization": f"Bearer {service.key}"})
+        after = await answers(client)  # until the server closes the socket
+        resumed = await connect(service.url, service.key, resume=client.started["resume_token"])
+        more = await frames_answered(resumed, range(3, 5), 2)
+        await resumed.end()
+        return revoked.status_code, before, after, resumed.started, more
+
+    revoked, before, after, resumed, more = run(main())
+    assert revoked == 200 and ids(before) == [[1, 2]] * 3
+    assert after == [{"type": "error", "code": "unauthorized", "reason": "the stream's API key was revoked",
+                      "frame": None, "fatal": True}]
+    assert resumed["resumed"] and resumed["next_frame"] == 3 and ids(more) == [[1, 2]] * 2
+
+
 def test_a_saved_streams_run_deleted_mid_stream_goes_and_the_stream_goes_on(service, run) -> None:
     http = service.url.replace("ws://", "http://")
     headers = {"Authorization": f"Bearer {service.key}"}

@@ -109,8 +109,8 @@ class StreamLink:
     """One client connection to one stream: the order check, the frames in flight, failover."""
 
     def __init__(self, ws: WebSocket, channel: ApiChannel, settings: StreamSettings, last_frame: int,
-                 meta: StreamMeta):
-        self.ws, self.channel, self.settings = ws, channel, settings
+                 meta: StreamMeta, key: str):
+        self.ws, self.channel, self.settings, self.key = ws, channel, settings, key
         self.last_frame, self.run_id, self.images = last_frame, meta.run_id, meta.model_version is not None
         self.pending: OrderedDict[int, float] = OrderedDict()  # frame -> arrival; at most queue_size + 1
         self.dropped = 0
@@ -205,6 +205,7 @@ class StreamLink:
         """Worker -> client until `ended` (None) or a fatal error; re-dispatches a stream whose worker died."""
         poll = self.settings.heartbeat_s / 4
         dispatched, seen, failovers, refreshed = time.monotonic(), False, 0, time.monotonic()
+        key_checked = refreshed
         while True:
             entry = await self.channel.result(timeout=poll)
             now = time.monotonic()
@@ -212,6 +213,10 @@ class StreamLink:
                 refreshed = now
                 await self.channel.keep_attached()
                 await self.channel.admit()
+            if now - key_checked > self.settings.key_check_s:
+                key_checked = now
+                if await run_in_threadpool(_team_id, self.key) is None:
+                    return StreamError(ErrorCode.UNAUTHORIZED, "the stream's API key was revoked", fatal=True)
             if entry is None:
                 if await self.channel.worker_alive(self.generation):
                     seen = True
@@ -309,7 +314,7 @@ async def _open(ws: WebSocket, client: aioredis.Redis, settings: StreamSettings)
         if start.resume is None:
             meta.run_id = await run_in_threadpool(_new_run, team_id, start)
             await channel.create(meta)
-        link = StreamLink(ws, channel, settings, await channel.last_frame(), meta)
+        link = StreamLink(ws, channel, settings, await channel.last_frame(), meta, key)
         await link.start_worker(fresh_queue=True)
     except BaseException:
         await channel.detach(finished=start.resume is None)
