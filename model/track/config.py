@@ -106,6 +106,10 @@ ABLATIONS: dict[str, dict[str, object]] = {
     **{f"alpha={a:.1f}": {"alpha": a} for a in (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0)},
 }
 
+# The names as types, so that request schemas (jobs, streams) list them and clients can offer the choice.
+PresetName = Literal[tuple(PRESETS)]
+AblationName = Literal[tuple(ABLATIONS)]
+
 
 def make_config(preset: str = "default", ablation: str | None = None, **overrides: object) -> TrackerConfig:
     """A preset, optionally turned into one ablation row, with explicit overrides last."""

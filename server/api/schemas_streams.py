@@ -15,7 +15,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from model.track.config import PRESETS
+from model.track.config import PresetName
 from model.types import TrackState
 
 MAGIC = b"P3DF"
@@ -117,9 +117,6 @@ class Intrinsics(BaseModel):
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
 
-TrackerPreset = Literal[tuple(PRESETS)]  # the protocol's schema lists them, so clients can offer the choice
-
-
 class StartMessage(BaseModel):
     """The first message after authentication. `model_version` null selects bring-your-own detections."""
 
@@ -127,7 +124,7 @@ class StartMessage(BaseModel):
     type: Literal["start"]
     model_version: int | None = Field(None, description="ModelVersion id; null: the client sends detections")
     intrinsics: Intrinsics | None = None
-    preset: TrackerPreset = Field("default", description=(
+    preset: PresetName = Field("default", description=(
         "tracker preset: default (MOT17), kitti (KITTI with accurate 3D centres), kitti-mono (KITTI-like driving "
         "video with the network's monocular centres)"))
     options: dict[str, float | int | bool | str | None] = Field(default_factory=dict, description=(

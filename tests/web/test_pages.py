@@ -137,6 +137,34 @@ def test_job_page_shows_live_progress(browser: object, service: Service, clip: d
     assert page.get_by_test_id("stage-duration").nth(1).inner_text().endswith(" s")  # 0.4 s a frame
 
 
+def test_jobs_page_builds_its_form_from_each_kinds_schema_and_submits(browser: object, service: Service,
+                                                                     clip: dict) -> None:
+    page = open_page(browser, service)
+    page.goto(f"/web/clip.html?id={clip['id']}")
+    page.get_by_test_id("clip-jobs").get_by_role("link", name="Pseudo-label…").click()
+    page.wait_for_url(f"**/web/jobs.html?kind=pseudolabel&clip_id={clip['id']}")
+    form = page.get_by_test_id("new-job")
+    form.wait_for()
+    assert page.get_by_test_id("job-kind").input_value() == "pseudolabel"
+    assert form.get_by_label("clip_id").input_value() == str(clip["id"])  # prefilled from the link
+    assert form.get_by_label("center").input_value() == "barycentre"  # the schema's default
+    assert "street" in form.get_by_label("clip_id").inner_text()  # the clip offered by name
+    page.get_by_test_id("job-kind").select_option("track")
+    form.get_by_label("settings").fill("{alpha: 1")
+    form.get_by_role("button", name="Submit job").click()
+    page.get_by_test_id("error").filter(has_text="field 'settings': not JSON").wait_for()
+    keep(page, "new-job")
+    page.get_by_test_id("job-kind").select_option("probe")
+    form.get_by_label("max_thumbnails").fill("2")
+    form.get_by_role("button", name="Submit job").click()
+    page.wait_for_url("**/web/job.html?id=*")
+    page.locator(".badge.succeeded").wait_for()
+    job_id = int(page.url.rsplit("=", 1)[1])
+    with api(service) as client:
+        params = client.get(f"/v1/jobs/{job_id}").json()["params"]
+    assert params == {"clip_id": clip["id"], "thumbnail_height": 64, "max_thumbnails": 2, "frame_delay_s": 0.0}
+
+
 def test_jobs_page_cancels_a_running_job(browser: object, service: Service, clip: dict) -> None:
     with api(service) as client:
         job = client.post("/v1/jobs", json={"kind": "probe", "params": {"clip_id": clip["id"], "frame_delay_s": 5}})

@@ -215,6 +215,10 @@ shell("clips", async (main) => {
           el("dt", {}, "Poses"), el("dd", {}, clip.has_poses ? "yes" : "no"),
           el("dt", {}, "Cameras"), el("dd", {}, (clip.cameras ?? []).map((c) => c.name).join(", ") || "—"),
           el("dt", {}, "Created"), el("dd", {}, when(clip.created_at))),
+        el("h2", { style: "margin-top:16px" }, "Jobs"),
+        el("div", { class: "controls", "data-testid": "clip-jobs" }, [["pseudolabel", "clip_id", "Pseudo-label"],
+          ["train", "clip_ids", "Train"], ["track", "clip_id", "Track"]].map(([kind, key, label]) =>
+          el("a", { class: "button secondary", href: `/web/jobs.html?kind=${kind}&${key}=${clip.id}` }, `${label}…`))),
         el("h2", { style: "margin-top:16px" }, "3D"), viewerButtons,
         el("h2", { style: "margin-top:16px" }, "Runs"),
         runs.length ? el("ul", {}, runs.map((r) => el("li", {}, el("a", { href: `/web/run.html?id=${r.id}` }, `Run ${r.id}`),

@@ -1,11 +1,13 @@
-// Jobs: every job of the team with its live progress; cancel the unfinished ones.
+// Jobs: a new job (pseudo-label, train, track, evaluate), every job of the team with its live progress;
+// cancel the unfinished ones.
 import { api, badge, el, progressBar, rows, shell, showError, when } from "/web/app.js";
+import { newJobPanel } from "/web/job-form.js";
 import { FINAL, cancelButton } from "/web/job-actions.js";
 
 const POLL_MS = 1500;
 
 function jobTable(jobs, refresh) {
-  if (!jobs.length) return el("div", { class: "empty" }, "No jobs yet. Submit one with POST /v1/jobs or the CLI.");
+  if (!jobs.length) return el("div", { class: "empty" }, "No jobs yet: submit one above, with POST /v1/jobs or with the CLI.");
   return el("table", { class: "data", "data-testid": "job-table" },
     el("thead", {}, el("tr", {}, ["ID", "Kind", "Clip", "State", "Progress", "Stage", "Created", "Finished", ""]
       .map((h) => el("th", {}, h)))),
@@ -35,7 +37,7 @@ shell("jobs", async (main) => {
     } catch (error) { showError(list, error); }
   };
   state.addEventListener("change", refresh);
-  main.replaceChildren(el("h1", {}, "Jobs"),
+  main.replaceChildren(el("h1", {}, "Jobs"), await newJobPanel(new URLSearchParams(location.search)),
     el("div", { class: "panel" }, el("div", { class: "controls", style: "padding-top:0" }, el("h2", { style: "margin:0" },
       "All jobs"), el("span", { style: "flex:1" }), state), list));
   await refresh();

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 from pydantic import BaseModel, Field, model_validator
 from sqlalchemy import delete, select
 
+from model.track.config import AblationName, PresetName
 from worker.jobs.base import JobContext, JobFailed, load_clip
 
 if TYPE_CHECKING:
@@ -23,8 +24,9 @@ KIND = "track"
 class Params(BaseModel):
     clip_id: int
     model_version_id: int
-    preset: str = Field("default", description="tracker preset: default, kitti or kitti-mono")
-    ablation: str | None = Field(None, description="one of the paper's ablation rows")
+    preset: PresetName = Field("default", description="tracker preset: default (MOT17), kitti (KITTI with accurate "
+                               "3D centres), kitti-mono (KITTI-like driving with learned monocular centres)")
+    ablation: AblationName | None = Field(None, description="one of the paper's ablation rows (none: the full tracker)")
     settings: dict[str, Any] = Field(default_factory=dict, description="tracker settings overriding the preset")
     backfill: bool = Field(False, description="also report each track's detections from before it was confirmed")
     fill_gaps: int = Field(0, ge=0, le=1000, description="fill holes of up to this many frames inside a track "

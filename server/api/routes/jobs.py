@@ -21,8 +21,9 @@ from server.db.session import new_session
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 JobState = Literal[JOB_STATES]  # type: ignore[valid-type]
 
-# Params naming rows of other tables must name the caller's own rows.
-OWNED_PARAMS = {"clip_id": Clip, "model_version_id": ModelVersion, "run_id": TrackRun}
+# Params naming the team's rows: another team's id (or a missing one) is a 404 at submission, not a failed job.
+OWNED_PARAMS = {"clip_id": Clip, "clip_ids": Clip, "model_version_id": ModelVersion, "init_model_version_id": ModelVersion,
+                "run_id": TrackRun}
 
 
 def _kinds() -> dict:

@@ -1,0 +1,127 @@
+// The new-job form, built from each job kind's params schema (GET /v1/jobs/kinds), so that a new kind or
+// parameter needs no page change: one field per parameter, the team's clips, runs and models offered by
+// name where a parameter takes their ids, defaults shown, and a link from other pages prefills it
+// (`jobs.html?kind=track&clip_id=3`).
+import { api, el, rows, showError, teamModels } from "/web/app.js";
+
+// Parameters that take the id of one of the team's rows, and which list they come from.
+const PICKS = { clip_id: "clips", clip_ids: "clips", run_id: "runs", model_version_id: "models",
+  init_model_version_id: "models" };
+// The kinds in the order of the loop (labels, a network, tracks, scores), any other kind after them.
+const FLOW = ["pseudolabel", "train", "track", "evaluate"];
+const rank = (kind) => (FLOW.includes(kind) ? FLOW.indexOf(kind) : FLOW.length);
+
+// `X | None` comes as anyOf [X, null]: the field is X, and may be left empty.
+function unwrap(spec) {
+  const options = (spec.anyOf ?? []).filter((s) => s.type !== "null");
+  return options.length === 1 ? { ...spec, ...options[0], nullable: true } : spec;
+}
+
+async function choices() {
+  const [clips, runs, models] = await Promise.all([api("/v1/clips"), api("/v1/runs"), teamModels()]);
+  return {
+    clips: rows(clips).map((c) => [c.id, `${c.id} · ${c.name} (${c.num_frames} frames)`]),
+    runs: rows(runs).map((r) => [r.id, `${r.id} · ${r.source}${r.clip_id != null ? ` of clip ${r.clip_id}` : ""}`]),
+    models: models.map((m) => [m.id, `${m.id} · ${m.name}`]),
+  };
+}
+
+// A list from the schema's default or from the page's URL (`clip_ids=3,4`).
+const list = (value) => (typeof value === "string" ? value.split(",").filter(Boolean) : value ?? []);
+const option = (value, label, selected) => el("option", { value: String(value), selected: selected || null }, label);
+
+// One parameter's control and how to read it: undefined leaves the parameter to its default.
+function field(name, spec, required, picks, preset) {
+  const id = `param-${name}`;
+  const given = preset ?? (spec.default === undefined ? undefined : spec.default);
+  if (PICKS[name]) {
+    const multiple = spec.type === "array";
+    const wanted = new Set(list(given ?? undefined).map(String));
+    const select = el("select", { id, multiple: multiple || null, size: multiple ? 6 : null },
+      multiple || (required && picks[PICKS[name]].length) ? [] : [option("", `(${required ? `no ${PICKS[name]} yet` : "none"})`)],
+      picks[PICKS[name]].map(([id, label]) => option(id, label, wanted.has(String(id)))));
+    const read = () => (multiple ? [...select.selectedOptions].map((o) => Number(o.value))
+      : select.value === "" ? undefined : Number(select.value));
+    return [select, read];
+  }
+  if (spec.enum) {
+    const select = el("select", { id }, spec.nullable ? [option("", "(none)")] : [],
+      spec.enum.map((v) => option(v, v, v === given)));
+    return [select, () => (select.value === "" ? undefined : select.value)];
+  }
+  if (spec.type === "array" && spec.items?.enum) {
+    const chosen = new Set(list(given));
+    const boxes = spec.items.enum.map((v) => el("input", { type: "checkbox", value: v, checked: chosen.has(v) || null }));
+    return [el("span", { class: "checks", "data-field": name }, spec.items.enum.map((v, i) => el("label", {}, boxes[i], ` ${v}`))),
+      () => boxes.filter((b) => b.checked).map((b) => b.value)];
+  }
+  if (spec.type === "boolean") {
+    const box = el("input", { type: "checkbox", id, checked: given === true || given === "true" || null });
+    return [box, () => box.checked];
+  }
+  if (spec.type === "integer" || spec.type === "number") {
+    const input = el("input", { type: "number", id, value: given ?? "", step: spec.type === "integer" ? 1 : "any" });
+    return [input, () => (input.value === "" ? undefined : Number(input.value))];
+  }
+  if (spec.type === "string") {
+    const input = el("input", { type: "text", id, value: given ?? "" });
+    return [input, () => (input.value === "" ? undefined : input.value)];
+  }
+  if (spec.type === "array" && spec.items?.type === "string") {
+    const input = el("input", { type: "text", id, value: list(given).join(", "), placeholder: "comma-separated" });
+    return [input, () => input.value.split(",").map((v) => v.trim()).filter(Boolean)];
+  }
+  const text = el("textarea", { id, rows: 2, placeholder: JSON.stringify(spec.default ?? {}) }, preset ?? "");
+  return [text, () => {
+    if (!text.value.trim()) return undefined;
+    try { return JSON.parse(text.value); } catch (error) { throw new Error(`field '${name}': not JSON (${error.message})`); }
+  }];
+}
+
+function paramsForm(schema, picks, preset) {
+  const required = new Set(schema.required ?? []);
+  const readers = {};
+  const grid = el("div", { class: "fields" }, Object.entries(schema.properties ?? {}).flatMap(([name, raw]) => {
+    const spec = unwrap(raw);
+    const [control, read] = field(name, spec, required.has(name), picks, preset.get(name) ?? undefined);
+    readers[name] = read;
+    return [el("label", { for: `param-${name}` }, name, required.has(name) ? " *" : ""), control,
+      el("span", { class: "muted" }, spec.description ?? "")];
+  }));
+  const read = () => Object.fromEntries(Object.entries(readers).map(([name, r]) => [name, r()]).filter(([, v]) => v !== undefined));
+  return [grid, read];
+}
+
+// The panel: a kind, its parameters, and Submit, which opens the new job's page.
+export async function newJobPanel(preset) {
+  const [kinds, picks] = await Promise.all([api("/v1/jobs/kinds"), choices()]);
+  const wanted = preset.get("kind");
+  const kind = el("select", { "aria-label": "Job kind", "data-testid": "job-kind" },
+    kinds.sort((a, b) => rank(a.kind) - rank(b.kind)).map((k) => option(k.kind, k.kind, k.kind === wanted)));
+  const params = el("div");
+  const message = el("div");
+  let read = () => ({});
+  const show = () => {
+    const schema = kinds.find((k) => k.kind === kind.value).params_schema;
+    const [grid, reader] = paramsForm(schema, picks, kind.value === wanted ? preset : new URLSearchParams());
+    params.replaceChildren(grid);
+    read = reader;
+  };
+  kind.addEventListener("change", show);
+  show();
+  const submit = el("button", { type: "submit" }, "Submit job");
+  const form = el("form", { "data-testid": "new-job", onsubmit: async (event) => {
+    event.preventDefault();
+    submit.disabled = true;
+    try {
+      const job = await api("/v1/jobs", { method: "POST", body: { kind: kind.value, params: read() } });
+      location.href = `/web/job.html?id=${job.id}`;
+    } catch (error) {
+      showError(message, error);
+      submit.disabled = false;
+    }
+  } }, el("div", { class: "controls" }, el("label", {}, "Kind "), kind), params,
+  el("div", { class: "controls" }, submit), message);
+  return el("details", { class: "panel", open: wanted ? true : null },
+    el("summary", {}, el("h2", { style: "display:inline" }, "New job")), form);
+}
