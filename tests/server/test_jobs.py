@@ -44,6 +44,8 @@ def test_params_are_validated(api_client: TestClient, auth_headers: dict) -> Non
     assert response.status_code == 422 and "unknown job kind" in response.json()["detail"]["error"]
     response = api_client.post("/v1/jobs", headers=auth_headers, json={"kind": "probe", "params": {"clip_id": 999}})
     assert response.status_code == 404
+    response = api_client.post("/v1/jobs", headers=auth_headers, json={"kind": "train", "params": {"clip_ids": [999]}})
+    assert response.status_code == 404 and "Clip 999 not found" in response.text  # ids in lists are checked too
     kinds = {k["kind"] for k in api_client.get("/v1/jobs/kinds", headers=auth_headers).json()}
     assert "probe" in kinds
 
