@@ -64,8 +64,10 @@ def revoke_key(session: Session, row: ApiKey) -> None:
     only get one back from the CLI, and revoking twice changes nothing."""
     if row.revoked_at is not None:
         return
-    active = [k for k in team_keys(session, row.team) if k.revoked_at is None]
-    if active == [row]:
+    # Locked, so that two revocations at once cannot take a team's last two keys.
+    active = session.scalars(select(ApiKey).where(ApiKey.team_id == row.team_id, ApiKey.revoked_at.is_(None))
+                             .with_for_update()).all()
+    if list(active) == [row]:
         raise ValueError(f"key {row.prefix} is the team's last active key: issue another one first")
     row.revoked_at = utcnow()
 
