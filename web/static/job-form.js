@@ -33,13 +33,13 @@ const option = (value, label, selected) => el("option", { value: String(value), 
 // One parameter's control and how to read it: undefined leaves the parameter to its default.
 function field(name, spec, required, picks, preset) {
   const id = `param-${name}`;
-  const given = preset ?? (spec.default === undefined ? undefined : spec.default);
+  const given = preset ?? spec.default;
   if (PICKS[name]) {
     const multiple = spec.type === "array";
-    const wanted = new Set(list(given ?? undefined).map(String));
+    const wanted = new Set(list(given).map(String));
     const select = el("select", { id, multiple: multiple || null, size: multiple ? 6 : null },
       multiple || (required && picks[PICKS[name]].length) ? [] : [option("", `(${required ? `no ${PICKS[name]} yet` : "none"})`)],
-      picks[PICKS[name]].map(([id, label]) => option(id, label, wanted.has(String(id)))));
+      picks[PICKS[name]].map(([value, label]) => option(value, label, wanted.has(String(value)))));
     const read = () => (multiple ? [...select.selectedOptions].map((o) => Number(o.value))
       : select.value === "" ? undefined : Number(select.value));
     return [select, read];
