@@ -56,6 +56,10 @@ def owned(session: Session, model: type[T], obj_id: int, team: Team) -> T:
     return obj
 
 
+# The OpenAPI entry of that refusal, for the routes that delete what a job may use.
+IN_USE = {409: {"description": "an unfinished job of the team uses it; the detail names each such job"}}
+
+
 def refuse_while_used(session: Session, team: Team, what: str, uses: Callable[[dict], bool]) -> None:
     """409 while an unfinished job of the team reads or writes `what` (`uses` gets each job's params and
     id): deleting it under the job would fail the job halfway. The error names the jobs to cancel or wait for."""

@@ -16,7 +16,7 @@ from sqlalchemy import func, select
 
 from model.formats import kitti, mot
 from server import clips, ingest
-from server.api.deps import SessionDep, SettingsDep, StorageDep, TeamDep, owned, refuse_while_used
+from server.api.deps import IN_USE, SessionDep, SettingsDep, StorageDep, TeamDep, owned, refuse_while_used
 from server.api.schemas import ClipOut, ReplacedOut
 from server.config import Settings
 from server.db.models import Annotation, CameraPose, Clip
@@ -74,7 +74,7 @@ def get_clip(clip_id: int, session: SessionDep, team: TeamDep) -> ClipOut:
     return clip_out(session, owned(session, Clip, clip_id, team))
 
 
-@router.delete("/{clip_id}", status_code=status.HTTP_204_NO_CONTENT)
+@router.delete("/{clip_id}", status_code=status.HTTP_204_NO_CONTENT, responses=IN_USE)
 def delete_clip(clip_id: int, session: SessionDep, team: TeamDep, storage: StorageDep) -> Response:
     """Delete a clip, its frames, annotations and pseudo labels (its runs stay, without a clip); refused while
     a job reads it."""

@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, HTTPException, Query, Response, status
 from sqlalchemy import select
 
-from server.api.deps import SessionDep, TeamDep, owned, refuse_while_used
+from server.api.deps import IN_USE, SessionDep, TeamDep, owned, refuse_while_used
 from server.api.schemas_runs import RunOut, TrackBoxOut
 from server.db.models import TrackBox, TrackRun
 
@@ -29,7 +29,7 @@ def get_run(run_id: int, session: SessionDep, team: TeamDep) -> TrackRun:
     return owned(session, TrackRun, run_id, team)
 
 
-@router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT)
+@router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT, responses=IN_USE)
 def delete_run(run_id: int, session: SessionDep, team: TeamDep) -> Response:
     """Delete a run and its boxes. Refused while a job still writes to it (the track job filling it, an
     evaluate job scoring it): cancel the job first. A live stream's run may go; the stream stops saving."""

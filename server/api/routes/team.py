@@ -10,7 +10,16 @@ from fastapi import APIRouter, File, Form, HTTPException, UploadFile, status
 from fastapi.responses import Response
 from sqlalchemy import select
 
-from server.api.deps import KeyDep, SessionDep, SettingsDep, StorageDep, TeamDep, owned, refuse_while_used
+from server.api.deps import (
+    IN_USE,
+    KeyDep,
+    SessionDep,
+    SettingsDep,
+    StorageDep,
+    TeamDep,
+    owned,
+    refuse_while_used,
+)
 from server.api.schemas import KeyIn, KeyInfoOut, KeyOut, ModelVersionOut, TeamOut
 from server.auth import issue_key, revoke_key, team_keys
 from server.db.models import ApiKey, ModelVersion
@@ -42,7 +51,8 @@ def new_key(session: SessionDep, caller: KeyDep, body: KeyIn | None = None) -> K
     return KeyOut(**_key_info(row, caller).model_dump(), key=key)
 
 
-@router.delete("/team/keys/{key_id}", response_model=KeyInfoOut)
+@router.delete("/team/keys/{key_id}", response_model=KeyInfoOut,
+                responses={409: {"description": "the team's last active key"}})
 def revoke(key_id: int, session: SessionDep, caller: KeyDep) -> KeyInfoOut:
     """Revoke a key at once (its next request is a 401); the team's last active key is refused (409)."""
     row = owned(session, ApiKey, key_id, caller.team)
@@ -86,7 +96,7 @@ def get_checkpoint(model_id: int, session: SessionDep, team: TeamDep, storage: S
                     headers={"Content-Disposition": f'attachment; filename="model{model.id}.pt"'})
 
 
-@router.delete("/models/{model_id}", status_code=status.HTTP_204_NO_CONTENT, tags=["models"])
+@router.delete("/models/{model_id}", status_code=status.HTTP_204_NO_CONTENT, tags=["models"], responses=IN_USE)
 def delete_model(model_id: int, session: SessionDep, team: TeamDep, storage: StorageDep) -> Response:
     """Delete a model and its checkpoint (its runs stay, without a model); refused while a job uses it."""
     model = owned(session, ModelVersion, model_id, team)
