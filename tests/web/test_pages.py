@@ -163,6 +163,12 @@ def test_jobs_page_builds_its_form_from_each_kinds_schema_and_submits(browser: o
     with api(service) as client:
         params = client.get(f"/v1/jobs/{job_id}").json()["params"]
     assert params == {"clip_id": clip["id"], "thumbnail_height": 64, "max_thumbnails": 2, "frame_delay_s": 0.0}
+    page.get_by_role("link", name="Run again…").click()  # the same kind and parameters, to change and resubmit
+    page.wait_for_url(f"**/web/jobs.html?from={job_id}")
+    form.get_by_label("max_thumbnails").wait_for()
+    assert page.get_by_test_id("job-kind").input_value() == "probe"
+    assert form.get_by_label("max_thumbnails").input_value() == "2"
+    assert form.get_by_label("clip_id").input_value() == str(clip["id"])
 
 
 def test_jobs_page_cancels_a_running_job(browser: object, service: Service, clip: dict) -> None:

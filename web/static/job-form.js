@@ -1,7 +1,7 @@
 // The new-job form, built from each job kind's params schema (GET /v1/jobs/kinds), so that a new kind or
 // parameter needs no page change: one field per parameter, the team's clips, runs and models offered by
 // name where a parameter takes their ids, defaults shown, and a link from other pages prefills it
-// (`jobs.html?kind=track&clip_id=3`).
+// (`jobs.html?kind=track&clip_id=3`, or `jobs.html?from=J`: job J's kind and parameters, to run it again).
 import { api, el, rows, showError, teamModels } from "/web/app.js";
 
 // Parameters that take the id of one of the team's rows, and which list they come from.
@@ -26,8 +26,9 @@ async function choices() {
   };
 }
 
-// A list from the schema's default or from the page's URL (`clip_ids=3,4`).
-const list = (value) => (typeof value === "string" ? value.split(",").filter(Boolean) : value ?? []);
+// A list from the schema's default, an earlier job's parameter or the page's URL (`clip_ids=3,4`).
+const list = (value) => (typeof value === "string" ? value.split(",").filter(Boolean)
+  : Array.isArray(value) ? value : value == null ? [] : [value]);
 const option = (value, label, selected) => el("option", { value: String(value), selected: selected || null }, label);
 
 // One parameter's control and how to read it: undefined leaves the parameter to its default.
@@ -71,7 +72,8 @@ function field(name, spec, required, picks, preset) {
     const input = el("input", { type: "text", id, value: list(given).join(", "), placeholder: "comma-separated" });
     return [input, () => input.value.split(",").map((v) => v.trim()).filter(Boolean)];
   }
-  const text = el("textarea", { id, rows: 2, placeholder: JSON.stringify(spec.default ?? {}) }, preset ?? "");
+  const text = el("textarea", { id, rows: 2, placeholder: JSON.stringify(spec.default ?? {}) },
+    preset == null || typeof preset === "string" ? preset : JSON.stringify(preset));
   return [text, () => {
     if (!text.value.trim()) return undefined;
     try { return JSON.parse(text.value); } catch (error) { throw new Error(`field '${name}': not JSON (${error.message})`); }
@@ -93,9 +95,11 @@ function paramsForm(schema, picks, preset) {
 }
 
 // The panel: a kind, its parameters, and Submit, which opens the new job's page.
-export async function newJobPanel(preset) {
-  const [kinds, picks] = await Promise.all([api("/v1/jobs/kinds"), choices()]);
-  const wanted = preset.get("kind");
+export async function newJobPanel(query) {
+  const [kinds, picks, earlier] = await Promise.all([api("/v1/jobs/kinds"), choices(),
+    query.get("from") ? api(`/v1/jobs/${query.get("from")}`) : null]);
+  const preset = earlier ? new Map(Object.entries(earlier.params)) : query;
+  const wanted = earlier ? earlier.kind : query.get("kind");
   const kind = el("select", { "aria-label": "Job kind", "data-testid": "job-kind" },
     kinds.sort((a, b) => rank(a.kind) - rank(b.kind)).map((k) => option(k.kind, k.kind, k.kind === wanted)));
   const params = el("div");
@@ -103,7 +107,7 @@ export async function newJobPanel(preset) {
   let read = () => ({});
   const show = () => {
     const schema = kinds.find((k) => k.kind === kind.value).params_schema;
-    const [grid, reader] = paramsForm(schema, picks, kind.value === wanted ? preset : new URLSearchParams());
+    const [grid, reader] = paramsForm(schema, picks, kind.value === wanted ? preset : new Map());
     params.replaceChildren(grid);
     read = reader;
   };
