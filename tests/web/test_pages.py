@@ -183,6 +183,18 @@ def test_jobs_page_cancels_a_running_job(browser: object, service: Service, clip
         row.get_by_test_id(f"cancel-{job_id}").click()
         row.locator(".badge.cancelled").wait_for()
         assert client.get(f"/v1/jobs/{job_id}").json()["state"] == "cancelled"
+    from server.db.models import Clip, Job
+    from server.db.session import session_scope
+
+    with session_scope() as session:  # a finished train job: its clips are a list, and all are shown
+        trained = Job(team_id=session.get(Clip, clip["id"]).team_id, kind="train", state="succeeded",
+                      params={"clip_ids": [clip["id"], clip["id"] + 1000]})
+        session.add(trained)
+        session.flush()
+        trained_id = trained.id
+    page.reload()
+    clips_cell = page.locator(f"tr[data-job='{trained_id}'] td").nth(2)
+    assert clips_cell.inner_text() == f"{clip['id']}, {clip['id'] + 1000}"
     keep(page, "jobs")
 
 

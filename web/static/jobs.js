@@ -6,16 +6,19 @@ import { FINAL, cancelButton } from "/web/job-actions.js";
 
 const POLL_MS = 1500;
 
+// The clips a job works on: its one clip, or a train job's list.
+const clipsOf = (job) => (job.clip_id != null ? [job.clip_id] : job.params?.clip_ids ?? []);
+
 function jobTable(jobs, refresh) {
   if (!jobs.length) return el("div", { class: "empty" }, "No jobs yet: submit one above, with POST /v1/jobs or with the CLI.");
   return el("table", { class: "data", "data-testid": "job-table" },
-    el("thead", {}, el("tr", {}, ["ID", "Kind", "Clip", "State", "Progress", "Stage", "Created", "Finished", ""]
+    el("thead", {}, el("tr", {}, ["ID", "Kind", "Clips", "State", "Progress", "Stage", "Created", "Finished", ""]
       .map((h) => el("th", {}, h)))),
     el("tbody", {}, jobs.map((j) => el("tr", { class: "link", "data-job": j.id,
       onclick: () => { location.href = `/web/job.html?id=${j.id}`; } },
     el("td", { class: "mono" }, j.id), el("td", {}, j.kind),
-    el("td", {}, j.clip_id != null ? el("a", { href: `/web/clip.html?id=${j.clip_id}`,
-      onclick: (e) => e.stopPropagation() }, j.clip_id) : "—"),
+    el("td", {}, clipsOf(j).length ? clipsOf(j).flatMap((c, i) => [i ? ", " : "", el("a", { href: `/web/clip.html?id=${c}`,
+      onclick: (e) => e.stopPropagation() }, c)]) : "—"),
     el("td", {}, badge(j.state)),
     el("td", { style: "width:160px" }, progressBar(j.progress, j.state)),
     el("td", {}, j.state === "failed" ? el("span", { style: "color:var(--bad)" }, j.error || j.stage) : j.stage),
