@@ -56,7 +56,7 @@ def register(app: typer.Typer) -> None:
 
     @team.command()
     def key(name: str = typer.Argument(..., help="Team name."),
-            label: str = typer.Option(None, help="Which machine or person holds the key, e.g. 'laptop'."),
+            label: str | None = typer.Option(None, help="Which machine or person holds the key, e.g. 'laptop'."),
             revoke_others: bool = typer.Option(False, help="Revoke the team's existing keys first.")) -> None:
         """Print a new API key for an existing team (also the way back in for a team with no key left)."""
         from server.auth import issue_key, revoke_keys

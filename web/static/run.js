@@ -1,4 +1,4 @@
-// One run: metrics tables and plots, exports (tracks and the 3D scene) and the way to the viewers.
+// One run: metrics tables and plots, exports (tracks and the 3D scene), the way to the viewers, evaluation and deletion.
 import { api, deleteButton, download, el, param, shell, showError, when } from "/web/app.js";
 import { metricsPanels } from "/web/metrics.js";
 
