@@ -106,8 +106,11 @@ ABLATIONS: dict[str, dict[str, object]] = {
     **{f"alpha={a:.1f}": {"alpha": a} for a in (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0)},
 }
 
-# The names as types, so that request schemas (jobs, streams) list them and clients can offer the choice.
+# The names as types, so that request schemas (jobs, streams) list them and clients can offer the choice,
+# and what each is for, as those schemas and the CLI describe them.
 PresetName = Literal[tuple(PRESETS)]
+PRESET_HELP = ("tracker preset: default (MOT17), kitti (KITTI with accurate 3D centres), kitti-mono (KITTI-like "
+               "driving video with the network's monocular centres)")
 AblationName = Literal[tuple(ABLATIONS)]
 
 

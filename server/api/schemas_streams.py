@@ -15,7 +15,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from model.track.config import PresetName
+from model.track.config import PRESET_HELP, PresetName
 from model.types import TrackState
 
 MAGIC = b"P3DF"
@@ -124,9 +124,7 @@ class StartMessage(BaseModel):
     type: Literal["start"]
     model_version: int | None = Field(None, description="ModelVersion id; null: the client sends detections")
     intrinsics: Intrinsics | None = None
-    preset: PresetName = Field("default", description=(
-        "tracker preset: default (MOT17), kitti (KITTI with accurate 3D centres), kitti-mono (KITTI-like driving "
-        "video with the network's monocular centres)"))
+    preset: PresetName = Field("default", description=PRESET_HELP)
     options: dict[str, float | int | bool | str | None] = Field(default_factory=dict, description=(
         "tracker settings over the preset, e.g. alpha, high_score, low_score, max_age, iou_threshold"))
     queue_size: int | None = Field(None, ge=1, description="frames waiting per stream before dropping")

@@ -117,16 +117,16 @@ export function showError(container, error) {
   container.replaceChildren(el("div", { class: "error", "data-testid": "error" }, error.message || String(error)));
 }
 
-// A Delete button for one row: asks `question` first, and on a refusal (a job still using what would go)
-// says the server's reason.
-export function deleteButton(what, path, question, onDeleted) {
-  return el("button", { class: "danger", "data-testid": "delete", onclick: async (event) => {
+// A Delete (or Revoke, ...) button for one row: asks `question` first, sends DELETE `path`, and on a
+// refusal (a job still using what would go, a team's last key) says the server's reason.
+export function deleteButton(what, path, question, onDeleted, verb = "Delete") {
+  return el("button", { class: "danger", "data-testid": verb.toLowerCase(), onclick: async (event) => {
     event.stopPropagation();
     if (!confirm(question)) return;
     try { await api(path, { method: "DELETE" }); }
-    catch (error) { alert(`${what} was not deleted: ${error.message}`); return; }
+    catch (error) { alert(`${what} was not ${verb.toLowerCase()}d: ${error.message}`); return; }
     onDeleted();
-  } }, "Delete");
+  } }, verb);
 }
 
 // The page shell: navigation and the API key field. `load` runs once a key is known and again when it changes.

@@ -1,5 +1,5 @@
 // Team: the team's API keys (one per machine or person, labelled), a new key shown once, and revocation.
-import { api, el, setApiKey, shell, when } from "/web/app.js";
+import { api, deleteButton, el, setApiKey, shell, when } from "/web/app.js";
 
 function keyTable(keys, onChanged) {
   return el("table", { class: "data", "data-testid": "key-table" },
@@ -8,14 +8,10 @@ function keyTable(keys, onChanged) {
       el("td", { class: "mono" }, `p3d_${k.prefix}_…`), el("td", {}, k.label ?? "—"),
       el("td", { class: "muted" }, when(k.created_at)),
       el("td", {}, k.revoked_at ? `revoked ${when(k.revoked_at)}` : "active", k.current ? el("span", { class: "badge", style: "margin-left:8px" }, "this browser") : null),
-      el("td", {}, k.revoked_at ? null : el("button", { class: "danger", "data-testid": "revoke", onclick: async () => {
-        const warning = k.current ? " This browser uses it and will need another key." : "";
-        if (!confirm(`Revoke key p3d_${k.prefix}_… (${k.label ?? "no label"})? It stops working at once.${warning}`)) return;
-        try { await api(`/v1/team/keys/${k.id}`, { method: "DELETE" }); }
-        catch (error) { alert(`Key ${k.prefix} was not revoked: ${error.message}`); return; }
-        if (k.current) { setApiKey(""); location.reload(); return; }
-        onChanged();
-      } }, "Revoke"))))));
+      el("td", {}, k.revoked_at ? null : deleteButton(`Key ${k.prefix}`, `/v1/team/keys/${k.id}`,
+        `Revoke key p3d_${k.prefix}_… (${k.label ?? "no label"})? It stops working at once.`
+          + (k.current ? " This browser uses it and will need another key." : ""),
+        () => { if (k.current) { setApiKey(""); location.reload(); } else onChanged(); }, "Revoke"))))));
 }
 
 function newKeyForm(onCreated) {

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 from pydantic import BaseModel, Field, model_validator
 from sqlalchemy import delete, select
 
-from model.track.config import AblationName, PresetName
+from model.track.config import PRESET_HELP, AblationName, PresetName
 from worker.jobs.base import JobContext, JobFailed, load_clip
 
 if TYPE_CHECKING:
@@ -24,8 +24,7 @@ KIND = "track"
 class Params(BaseModel):
     clip_id: int
     model_version_id: int
-    preset: PresetName = Field("default", description="tracker preset: default (MOT17), kitti (KITTI with accurate "
-                               "3D centres), kitti-mono (KITTI-like driving with learned monocular centres)")
+    preset: PresetName = Field("default", description=PRESET_HELP)
     ablation: AblationName | None = Field(None, description="one of the paper's ablation rows (none: the full tracker)")
     settings: dict[str, Any] = Field(default_factory=dict, description="tracker settings overriding the preset")
     backfill: bool = Field(False, description="also report each track's detections from before it was confirmed")
