@@ -75,6 +75,11 @@ class JobIn(BaseModel):
     params: dict[str, Any] = {}
 
 
+class JobBatchIn(JobIn):
+    clip_ids: list[int] = Field(min_length=1, max_length=1000,
+                                description="one job per clip, each with these params and its clip_id")
+
+
 class JobStageOut(BaseModel):
     stage: str
     at: datetime

@@ -181,3 +181,8 @@ def test_unreachable_broker_fails_the_job_visibly(pg_url: str, configure: Callab
         assert response.status_code == 503
         job = client.get(f"/v1/jobs/{response.json()['detail']['job_id']}", headers=headers).json()
         assert job["state"] == "failed" and "could not queue" in job["error"]
+        second = _upload(client, headers, tiny_video(tmp_path / "w.mp4", frames=2))
+        response = client.post("/v1/jobs/batch", headers=headers, json={"kind": "probe", "clip_ids": [clip["id"], second["id"]]})
+        assert response.status_code == 503
+        failed = [client.get(f"/v1/jobs/{i}", headers=headers).json() for i in response.json()["detail"]["failed_job_ids"]]
+        assert [(j["clip_id"], j["state"]) for j in failed] == [(clip["id"], "failed"), (second["id"], "failed")]

@@ -50,6 +50,48 @@ def test_params_are_validated(api_client: TestClient, auth_headers: dict) -> Non
     assert "probe" in kinds
 
 
+def test_one_job_per_clip(api_client: TestClient, auth_headers: dict, make_team: Callable, tiny_video: Callable,
+                          wait_job: Callable, tmp_path: Path) -> None:
+    clips = [_clip(api_client, auth_headers, tiny_video(tmp_path / f"v{i}.mp4", frames=3 + i)) for i in range(2)]
+    response = api_client.post("/v1/jobs/batch", headers=auth_headers,
+                               json={"kind": "probe", "params": {"max_thumbnails": 2}, "clip_ids": clips})
+    assert response.status_code == 201, response.text
+    jobs = [wait_job(api_client, auth_headers, j["id"]) for j in response.json()]
+    assert [(j["clip_id"], j["state"], j["params"]["max_thumbnails"]) for j in jobs] == [
+        (clips[0], "succeeded", 2), (clips[1], "succeeded", 2)]
+    assert [j["result"]["num_frames"] for j in jobs] == [3, 4]
+
+    other = {"Authorization": f"Bearer {make_team('other')}"}
+    foreign = _clip(api_client, other, tiny_video(tmp_path / "f.mp4", frames=2))
+    refused = {
+        404: {"kind": "probe", "clip_ids": [clips[0], foreign]},
+        422: {"kind": "probe", "clip_ids": [clips[0], clips[0]]},
+    }
+    for code, body in refused.items():
+        assert api_client.post("/v1/jobs/batch", headers=auth_headers, json=body).status_code == code, body
+    fields = [({"kind": "train", "clip_ids": clips}, "kind"),
+              ({"kind": "probe", "params": {"clip_id": clips[0]}, "clip_ids": clips}, "params.clip_id"),
+              ({"kind": "probe", "params": {"max_thumbnails": 0}, "clip_ids": clips}, "max_thumbnails")]
+    for body, field in fields:
+        detail = api_client.post("/v1/jobs/batch", headers=auth_headers, json=body).json()["detail"]
+        assert (detail[0] if isinstance(detail, list) else detail)["field"] == field, detail
+    assert len(api_client.get("/v1/jobs", headers=auth_headers).json()) == 2  # a refused batch submits none
+
+
+def test_train_jobs_label_choice_is_checked_at_submission(api_client: TestClient, auth_headers: dict,
+                                                          make_team: Callable, tiny_video: Callable,
+                                                          run_job: Callable, tmp_path: Path) -> None:
+    clip = _clip(api_client, auth_headers, tiny_video(tmp_path / "v.mp4", frames=2))
+    response = api_client.post("/v1/jobs", headers=auth_headers,
+                               json={"kind": "train", "params": {"clip_ids": [clip], "pseudolabel_job_ids": [None, None]}})
+    assert response.status_code == 422 and "2 jobs for 1 clips" in response.text
+    other = {"Authorization": f"Bearer {make_team('other')}"}
+    foreign = run_job(api_client, other, "probe", {"clip_id": _clip(api_client, other, tiny_video(tmp_path / "f.mp4"))})
+    response = api_client.post("/v1/jobs", headers=auth_headers,
+                               json={"kind": "train", "params": {"clip_ids": [clip], "pseudolabel_job_ids": [foreign["id"]]}})
+    assert response.status_code == 404 and f"Job {foreign['id']} not found" in response.text
+
+
 def test_progress_stream_and_cancel(api_client: TestClient, auth_headers: dict, tiny_video: Callable,
                                     wait_job: Callable, tmp_path: Path) -> None:
     clip_id = _clip(api_client, auth_headers, tiny_video(tmp_path / "v.mp4", frames=6))

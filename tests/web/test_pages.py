@@ -171,6 +171,67 @@ def test_jobs_page_builds_its_form_from_each_kinds_schema_and_submits(browser: o
     assert form.get_by_label("clip_id").input_value() == str(clip["id"])
 
 
+def test_jobs_page_submits_one_job_per_clip_and_a_train_jobs_labels_per_clip(browser: object, service: Service,
+                                                                             clip: dict) -> None:
+    from server.db.models import Clip, Job
+    from server.db.session import session_scope
+
+    with api(service) as client:
+        avenue = client.post("/v1/clips", files={"file": ("avenue.zip", kitti_zip(frames=3), "application/zip")},
+                             data={"name": "avenue"}).json()
+    with session_scope() as session:  # a finished pseudo-label job of the clip: the train form offers its labels
+        labels = Job(team_id=session.get(Clip, clip["id"]).team_id, kind="pseudolabel", state="succeeded", clip_id=clip["id"],
+                     params={"feature": "sift", "center": "cuboid"}, result={"labels": 42})
+        session.add(labels)
+        session.flush()
+        label_job = labels.id
+    page = open_page(browser, service)
+    page.goto("/web/clips.html")
+    page.get_by_test_id("clip-jobs").get_by_role("link", name="Track all…").click()
+    form = page.get_by_test_id("new-job")
+    picker = form.get_by_label("clip_id")
+    picker.wait_for()
+    every = "s => s.options.length > 1 && [...s.options].every(o => o.selected)"
+    assert page.get_by_test_id("job-kind").input_value() == "track" and picker.evaluate(every)
+    page.get_by_test_id("job-kind").select_option("probe")
+    assert not picker.evaluate(every)
+    form.get_by_role("button", name="All clips").click()
+    assert picker.evaluate(every)
+    picker.select_option([str(clip["id"]), str(avenue["id"])])
+    form.get_by_label("max_thumbnails").fill("1")
+    form.get_by_role("button", name="Submit job").click()
+    links = page.get_by_test_id("submitted").get_by_role("link")
+    links.first.wait_for()
+    assert links.count() == 2 and "Submitted 2 probe jobs" in page.get_by_test_id("submitted").inner_text()
+    job_ids = [int(links.nth(i).get_attribute("href").rsplit("=", 1)[1]) for i in range(2)]
+    for job_id in job_ids:
+        page.locator(f"tr[data-job='{job_id}']").wait_for()  # the list shows the new jobs at once
+    with api(service) as client:
+        probes = [client.get(f"/v1/jobs/{i}").json() for i in job_ids]
+    assert sorted((j["clip_id"], j["params"]["max_thumbnails"]) for j in probes) == sorted(
+        [(clip["id"], 1), (avenue["id"], 1)])
+
+    page.get_by_test_id("job-kind").select_option("train")
+    form.get_by_text("choose clips first").wait_for()
+    form.get_by_label("clip_ids").select_option([str(clip["id"]), str(avenue["id"])])
+    mine = form.get_by_label(f"labels of clip {clip['id']}")
+    assert "42 labels" in mine.inner_text() and form.get_by_label(f"labels of clip {avenue['id']}").input_value() == ""
+    mine.select_option(str(label_job))
+    form.get_by_label("net").select_option("tiny")
+    keep(page, "new-job-batch")
+    form.get_by_role("button", name="Submit job").click()
+    page.wait_for_url("**/web/job.html?id=*")
+    train_id = int(page.url.rsplit("=", 1)[1])
+    with api(service) as client:
+        params = client.get(f"/v1/jobs/{train_id}").json()["params"]
+        client.delete(f"/v1/jobs/{train_id}")
+    chosen = dict(zip(params["clip_ids"], params["pseudolabel_job_ids"], strict=True))
+    assert chosen == {clip["id"]: label_job, avenue["id"]: None}
+    page.goto(f"/web/jobs.html?from={train_id}")  # run again: each clip keeps its labels
+    form.get_by_label(f"labels of clip {clip['id']}").wait_for()
+    assert form.get_by_label(f"labels of clip {clip['id']}").input_value() == str(label_job)
+
+
 def test_jobs_page_cancels_a_running_job(browser: object, service: Service, clip: dict) -> None:
     with api(service) as client:
         job = client.post("/v1/jobs", json={"kind": "probe", "params": {"clip_id": clip["id"], "frame_delay_s": 5}})

@@ -129,6 +129,14 @@ export function deleteButton(what, path, question, onDeleted, verb = "Delete") {
   } }, verb);
 }
 
+// Links to the new-job form for clips: pseudo-label and track each (one job per clip), train one network on
+// them; `all` words them for the team's whole list.
+export function clipJobLinks(ids, all) {
+  return el("div", { class: "controls", "data-testid": "clip-jobs" }, [["pseudolabel", "clip_id", "Pseudo-label", "Pseudo-label all"],
+    ["train", "clip_ids", "Train", "Train on all"], ["track", "clip_id", "Track", "Track all"]].map(([kind, key, one, every]) =>
+    el("a", { class: "button secondary", href: `/web/jobs.html?kind=${kind}&${key}=${ids.join(",")}` }, `${all ? every : one}…`)));
+}
+
 // The page shell: navigation and the API key field. `load` runs once a key is known and again when it changes.
 export function shell(active, load) {
   const input = el("input", { type: "password", autocomplete: "off", placeholder: "API key (p3d_...)", value: apiKey(), "aria-label": "API key",

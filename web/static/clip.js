@@ -1,6 +1,6 @@
 // A clip: its frames played on a canvas with the 2D boxes of the ground truth or of a run drawn over
 // them, and a per-track timeline (one row per track, a bar where it is present).
-import { api, badge, download, el, fmt, param, rows, shell, showError, when } from "/web/app.js";
+import { api, badge, clipJobLinks, download, el, fmt, param, rows, shell, showError, when } from "/web/app.js";
 import { css, trackColor } from "/web/colors.js";
 
 const PREFETCH = 6;
@@ -216,9 +216,7 @@ shell("clips", async (main) => {
           el("dt", {}, "Cameras"), el("dd", {}, (clip.cameras ?? []).map((c) => c.name).join(", ") || "—"),
           el("dt", {}, "Created"), el("dd", {}, when(clip.created_at))),
         el("h2", { style: "margin-top:16px" }, "Jobs"),
-        el("div", { class: "controls", "data-testid": "clip-jobs" }, [["pseudolabel", "clip_id", "Pseudo-label"],
-          ["train", "clip_ids", "Train"], ["track", "clip_id", "Track"]].map(([kind, key, label]) =>
-          el("a", { class: "button secondary", href: `/web/jobs.html?kind=${kind}&${key}=${clip.id}` }, `${label}…`))),
+        clipJobLinks([clip.id], false),
         el("h2", { style: "margin-top:16px" }, "3D"), viewerButtons,
         el("h2", { style: "margin-top:16px" }, "Runs"),
         runs.length ? el("ul", {}, runs.map((r) => el("li", {}, el("a", { href: `/web/run.html?id=${r.id}` }, `Run ${r.id}`),

@@ -1,5 +1,5 @@
-// Clips: the team's clips, an upload form with progress, and deletion.
-import { api, authHeaders, badge, deleteButton, el, fmt, rows, shell, showError, when, ApiError } from "/web/app.js";
+// Clips: the team's clips, an upload form with progress, deletion, and jobs on all the clips at once.
+import { api, authHeaders, badge, clipJobLinks, deleteButton, el, fmt, rows, shell, showError, when, ApiError } from "/web/app.js";
 
 function uploadForm(onDone) {
   const file = el("input", { type: "file", name: "file", required: true, accept: ".mp4,.avi,.mkv,.mov,.zip",
@@ -71,7 +71,12 @@ function clipTable(clips, onDeleted) {
 
 shell("clips", async (main) => {
   const list = el("div", { class: "panel" }, el("h2", {}, "Clips"), el("div", { class: "empty" }, "Loading…"));
-  const refresh = async () => list.replaceChildren(el("h2", {}, "Clips"), clipTable(rows(await api("/v1/clips")), refresh));
+  const refresh = async () => {
+    const clips = rows(await api("/v1/clips"));
+    list.replaceChildren(el("div", { class: "controls", style: "padding-top:0" }, el("h2", { style: "margin:0" }, "Clips"),
+      el("span", { style: "flex:1" }), clips.length ? clipJobLinks(clips.map((c) => c.id), true) : ""),
+    clipTable(clips, refresh));
+  };
   main.replaceChildren(el("h1", {}, "Clips"), uploadForm(() => refresh().catch((e) => showError(list, e))), list);
   await refresh();
 });

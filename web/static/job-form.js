@@ -2,7 +2,9 @@
 // parameter needs no page change: one field per parameter, the team's clips, runs and models offered by
 // name where a parameter takes their ids, defaults shown, and a link from other pages prefills it
 // (`jobs.html?kind=track&clip_id=3`, or `jobs.html?from=J`: job J's kind and parameters, to run it again).
-import { api, el, rows, showError, teamModels } from "/web/app.js";
+// A kind that works on one clip takes several: one job each, with the same parameters (POST /v1/jobs/batch).
+// A train job's labels are chosen per clip among that clip's pseudo-label jobs.
+import { api, el, rows, showError, teamModels, when } from "/web/app.js";
 
 // Parameters that take the id of one of the team's rows, and which list they come from.
 const PICKS = { clip_id: "clips", clip_ids: "clips", run_id: "runs", model_version_id: "models",
@@ -18,11 +20,18 @@ function unwrap(spec) {
 }
 
 async function choices() {
-  const [clips, runs, models] = await Promise.all([api("/v1/clips"), api("/v1/runs"), teamModels()]);
+  const [clips, runs, models, labels] = await Promise.all([api("/v1/clips"), api("/v1/runs"), teamModels(),
+    api("/v1/jobs?kind=pseudolabel&state=succeeded&limit=1000")]);
+  const labelJobs = new Map();
+  for (const j of rows(labels)) {
+    const text = `job ${j.id} · ${j.params.feature}, ${j.params.center} · ${j.result?.labels ?? "?"} labels · ${when(j.finished_at)}`;
+    labelJobs.set(j.clip_id, [...(labelJobs.get(j.clip_id) ?? []), [j.id, text]]);
+  }
   return {
     clips: rows(clips).map((c) => [c.id, `${c.id} · ${c.name} (${c.num_frames} frames)`]),
     runs: rows(runs).map((r) => [r.id, `${r.id} · ${r.source}${r.clip_id != null ? ` of clip ${r.clip_id}` : ""}`]),
     models: models.map((m) => [m.id, `${m.id} · ${m.name}`]),
+    labelJobs,
   };
 }
 
@@ -31,19 +40,53 @@ const list = (value) => (typeof value === "string" ? value.split(",").filter(Boo
   : Array.isArray(value) ? value : value == null ? [] : [value]);
 const option = (value, label, selected) => el("option", { value: String(value), selected: selected || null }, label);
 
-// One parameter's control and how to read it: undefined leaves the parameter to its default.
-function field(name, spec, required, picks, preset) {
+// The chosen ids of a multiple select, in the list's order.
+const chosen = (select) => [...select.selectedOptions].map((o) => Number(o.value));
+
+// A train job's labels: per chosen clip, its latest labels or one of its pseudo-label jobs. The list follows
+// the clips' select (clip_ids), and an earlier job's choice is kept clip by clip.
+function labelChoice(clipSelect, labelJobs, earlierClips, earlier) {
+  const wanted = new Map(list(earlierClips).map((c, i) => [Number(c), list(earlier)[i]]));
+  const box = el("div", { class: "per-clip", "data-field": "pseudolabel_job_ids" });
+  let selects = [];
+  const render = () => {
+    const clips = chosen(clipSelect);
+    selects = clips.map((clip) => {
+      const keep = selects.find((s) => s.dataset.clip === String(clip))?.value ?? String(wanted.get(clip) ?? "");
+      return el("select", { "aria-label": `labels of clip ${clip}`, "data-clip": clip },
+        option("", "latest labels"), (labelJobs.get(clip) ?? []).map(([id, text]) => option(id, text, String(id) === keep)));
+    });
+    box.replaceChildren(...(clips.length ? clips.flatMap((clip, i) => [el("span", {}, `clip ${clip}`), selects[i]])
+      : [el("span", { class: "muted" }, "choose clips first")]));
+  };
+  clipSelect.addEventListener("change", render);
+  render();
+  return [box, () => (selects.every((s) => s.value === "") ? undefined
+    : selects.map((s) => (s.value === "" ? null : Number(s.value))))];
+}
+
+// One parameter's control and how to read it: undefined leaves the parameter to its default. `form` holds
+// the controls made so far (a later one may follow an earlier one) and whether the kind takes several clips.
+function field(name, spec, required, picks, preset, form) {
   const id = `param-${name}`;
   const given = preset ?? spec.default;
+  if (name === "pseudolabel_job_ids" && form.controls.clip_ids) {
+    return labelChoice(form.controls.clip_ids, picks.labelJobs, form.preset.get("clip_ids"), given);
+  }
   if (PICKS[name]) {
-    const multiple = spec.type === "array";
+    const batch = name === "clip_id";
+    const multiple = spec.type === "array" || batch;
     const wanted = new Set(list(given).map(String));
+    if (batch && required && !wanted.size && picks.clips.length) wanted.add(String(picks.clips[0][0]));
     const select = el("select", { id, multiple: multiple || null, size: multiple ? 6 : null },
       multiple || (required && picks[PICKS[name]].length) ? [] : [option("", `(${required ? `no ${PICKS[name]} yet` : "none"})`)],
       picks[PICKS[name]].map(([value, label]) => option(value, label, wanted.has(String(value)))));
-    const read = () => (multiple ? [...select.selectedOptions].map((o) => Number(o.value))
-      : select.value === "" ? undefined : Number(select.value));
-    return [select, read];
+    if (!multiple) return [select, () => (select.value === "" ? undefined : Number(select.value))];
+    const all = el("button", { type: "button", class: "secondary", onclick: () => {
+      [...select.options].forEach((o) => { o.selected = true; });
+      select.dispatchEvent(new Event("change"));
+    } }, `All ${PICKS[name]}`);
+    return [el("span", { class: "pick" }, select, all), () => chosen(select), select];
   }
   if (spec.enum) {
     const select = el("select", { id }, spec.nullable ? [option("", "(none)")] : [],
@@ -80,22 +123,42 @@ function field(name, spec, required, picks, preset) {
   }];
 }
 
+const BATCH_HELP = "several clips: one job each, with these parameters (Ctrl- or Shift-click)";
+
 function paramsForm(schema, picks, preset) {
   const required = new Set(schema.required ?? []);
   const readers = {};
+  const form = { controls: {}, preset };
   const grid = el("div", { class: "fields" }, Object.entries(schema.properties ?? {}).flatMap(([name, raw]) => {
     const spec = unwrap(raw);
-    const [control, read] = field(name, spec, required.has(name), picks, preset.get(name) ?? undefined);
+    const [control, read, input] = field(name, spec, required.has(name), picks, preset.get(name) ?? undefined, form);
     readers[name] = read;
+    form.controls[name] = input ?? control;
     return [el("label", { for: `param-${name}` }, name, required.has(name) ? " *" : ""), control,
-      el("span", { class: "muted" }, spec.description ?? "")];
+      el("span", { class: "muted" }, spec.description ?? (name === "clip_id" ? BATCH_HELP : ""))];
   }));
   const read = () => Object.fromEntries(Object.entries(readers).map(([name, r]) => [name, r()]).filter(([, v]) => v !== undefined));
   return [grid, read];
 }
 
-// The panel: a kind, its parameters, and Submit, which opens the new job's page.
-export async function newJobPanel(query) {
+// Submit the form's job: one opens its page; one per clip stays here, lists them and calls `onSubmitted`.
+async function submitJobs(kind, params, message, onSubmitted) {
+  const clips = params.clip_id;
+  if (!Array.isArray(clips) || clips.length < 2) {
+    const job = await api("/v1/jobs", { method: "POST", body: { kind, params: { ...params, clip_id: clips?.[0] ?? clips } } });
+    location.href = `/web/job.html?id=${job.id}`;
+    return;
+  }
+  delete params.clip_id;
+  const jobs = await api("/v1/jobs/batch", { method: "POST", body: { kind, params, clip_ids: clips } });
+  message.replaceChildren(el("div", { class: "notice", "data-testid": "submitted" }, `Submitted ${jobs.length} ${kind} jobs: `,
+    ...jobs.flatMap((j, i) => [i ? ", " : "", el("a", { href: `/web/job.html?id=${j.id}` }, `job ${j.id} (clip ${j.clip_id})`)])));
+  await onSubmitted();
+}
+
+// The panel: a kind, its parameters, and Submit, which opens the new job's page (or, for several clips,
+// lists the new jobs and calls `onSubmitted`).
+export async function newJobPanel(query, onSubmitted) {
   const [kinds, picks, earlier] = await Promise.all([api("/v1/jobs/kinds"), choices(),
     query.get("from") ? api(`/v1/jobs/${query.get("from")}`) : null]);
   const preset = earlier ? new Map(Object.entries(earlier.params)) : query;
@@ -118,12 +181,11 @@ export async function newJobPanel(query) {
     event.preventDefault();
     submit.disabled = true;
     try {
-      const job = await api("/v1/jobs", { method: "POST", body: { kind: kind.value, params: read() } });
-      location.href = `/web/job.html?id=${job.id}`;
+      await submitJobs(kind.value, read(), message, onSubmitted);
     } catch (error) {
       showError(message, error);
-      submit.disabled = false;
     }
+    submit.disabled = false;
   } }, el("div", { class: "controls" }, el("label", {}, "Kind "), kind), params,
   el("div", { class: "controls" }, submit), message);
   return el("details", { class: "panel", open: wanted ? true : null },

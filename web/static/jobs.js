@@ -1,5 +1,5 @@
-// Jobs: a new job (pseudo-label, train, track, evaluate), every job of the team with its live progress;
-// cancel the unfinished ones.
+// Jobs: a new job (pseudo-label, train, track, evaluate; one per clip for several clips), every job of the
+// team with its live progress; cancel the unfinished ones.
 import { api, badge, el, progressBar, rows, shell, showError, when } from "/web/app.js";
 import { newJobPanel } from "/web/job-form.js";
 import { FINAL, cancelButton } from "/web/job-actions.js";
@@ -40,7 +40,7 @@ shell("jobs", async (main) => {
     } catch (error) { showError(list, error); }
   };
   state.addEventListener("change", refresh);
-  main.replaceChildren(el("h1", {}, "Jobs"), await newJobPanel(new URLSearchParams(location.search)),
+  main.replaceChildren(el("h1", {}, "Jobs"), await newJobPanel(new URLSearchParams(location.search), refresh),
     el("div", { class: "panel" }, el("div", { class: "controls", style: "padding-top:0" }, el("h2", { style: "margin:0" },
       "All jobs"), el("span", { style: "flex:1" }), state), list));
   await refresh();

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, model_validator
 from sqlalchemy import select
 
 from worker.jobs.base import JobCancelled, JobContext, JobFailed
@@ -34,6 +34,13 @@ class Params(BaseModel):
                           "stages ['gnn'] and init_model_version_id, the '+ GNN' ablation's network made from it")
     overrides: dict[str, Any] = Field(default_factory=dict, description="TrainConfig values, e.g. {'lr': 1e-4}")
     init_model_version_id: int | None = Field(None, description="start from this model's weights")
+
+    @model_validator(mode="after")
+    def _one_label_job_per_clip(self) -> Params:
+        if self.pseudolabel_job_ids is not None and len(self.pseudolabel_job_ids) != len(self.clip_ids):
+            raise ValueError(f"pseudolabel_job_ids names {len(self.pseudolabel_job_ids)} jobs for "
+                             f"{len(self.clip_ids)} clips: give one job (or null) per clip, in clip_ids' order")
+        return self
 
 
 def resume_prefix(job_id: int) -> str:
@@ -67,8 +74,6 @@ def run(ctx: JobContext, params: Params) -> dict:
         cfg = TrainConfig.from_dict({**base.to_dict(), **params.overrides, "stages": params.stages, "net": params.net})
     except (TypeError, ValueError) as exc:
         raise JobFailed(f"bad training options: {exc}") from exc
-    if params.pseudolabel_job_ids is not None and len(params.pseudolabel_job_ids) != len(params.clip_ids):
-        raise JobFailed("pseudolabel_job_ids must name one job (or null) per clip")
     net = NetConfig.preset(cfg.net, classes=tuple(params.classes), with_3d=params.with_3d)
 
     ctx.progress(0.0, "materialize")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+from collections import Counter
 from collections.abc import AsyncIterator
 from typing import Annotated, Literal
 
@@ -14,7 +15,7 @@ from pydantic import ValidationError
 from sqlalchemy import select
 
 from server.api.deps import SessionDep, TeamDep, owned
-from server.api.schemas import JobIn, JobKindOut, JobOut
+from server.api.schemas import JobBatchIn, JobIn, JobKindOut, JobOut
 from server.db.models import JOB_FINAL_STATES, JOB_STATES, Clip, Job, ModelVersion, Team, TrackRun, utcnow
 from server.db.session import new_session
 
@@ -23,7 +24,7 @@ JobState = Literal[JOB_STATES]  # type: ignore[valid-type]
 
 # Params naming the team's rows: another team's id (or a missing one) is a 404 at submission, not a failed job.
 OWNED_PARAMS = {"clip_id": Clip, "clip_ids": Clip, "model_version_id": ModelVersion, "init_model_version_id": ModelVersion,
-                "run_id": TrackRun}
+                "run_id": TrackRun, "pseudolabel_job_ids": Job}
 
 
 def _kinds() -> dict:
@@ -45,35 +46,69 @@ def list_kinds(_team: TeamDep) -> list[JobKindOut]:
     return [JobKindOut(kind=k, params_schema=m.Params.model_json_schema()) for k, m in sorted(_kinds().items())]
 
 
-@router.post("", status_code=status.HTTP_201_CREATED, response_model=JobOut)
-def create_job(body: JobIn, session: SessionDep, team: TeamDep) -> Job:
-    from worker.dispatch import submit
-
-    kinds = _kinds()
-    if body.kind not in kinds:
+def _validated(kinds: dict, kind: str, params: dict) -> dict:
+    """The params as the kind's model stores them; a 422 naming each bad field otherwise."""
+    if kind not in kinds:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
-                            {"error": f"unknown job kind {body.kind!r} (known: {', '.join(sorted(kinds))})",
-                             "field": "kind"})
+                            {"error": f"unknown job kind {kind!r} (known: {', '.join(sorted(kinds))})", "field": "kind"})
     try:
-        params = kinds[body.kind].Params.model_validate(body.params)
+        return kinds[kind].Params.model_validate(params).model_dump(mode="json")
     except ValidationError as error:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, [
             {"field": ".".join(str(p) for p in e["loc"]), "message": e["msg"], "type": e["type"]}
             for e in error.errors(include_url=False)]) from None
-    stored = params.model_dump(mode="json")
-    _check_owned_params(session, team, stored)
-    clip_id = stored.get("clip_id") if isinstance(stored.get("clip_id"), int) else None
-    job = Job(team_id=team.id, kind=body.kind, params=stored, clip_id=clip_id, state="queued", stage="queued")
-    session.add(job)
+
+
+def _queue(session: SessionDep, team: Team, kind: str, stored: list[dict]) -> list[Job]:
+    """Commit the jobs together, then hand each to the runner; if the queue is unreachable, the jobs not
+    yet handed over are failed with that reason (none stays queued forever) and the reply is a 503."""
+    from worker.dispatch import submit
+
+    jobs = [Job(team_id=team.id, kind=kind, params=params, state="queued", stage="queued",
+                clip_id=params.get("clip_id") if isinstance(params.get("clip_id"), int) else None) for params in stored]
+    session.add_all(jobs)
     session.commit()
-    try:
-        submit(job.id)
-    except BrokerError as error:
-        job.state, job.error, job.finished_at = "failed", f"could not queue the job: {error}", utcnow()
-        session.commit()
-        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE,
-                            {"error": f"the job queue is unreachable: {error}", "job_id": job.id}) from None
-    return job
+    for i, job in enumerate(jobs):
+        try:
+            submit(job.id)
+        except BrokerError as error:
+            for unqueued in jobs[i:]:
+                unqueued.state, unqueued.error, unqueued.finished_at = "failed", f"could not queue the job: {error}", utcnow()
+            session.commit()
+            raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE,
+                                {"error": f"the job queue is unreachable: {error}", "job_id": job.id,
+                                 "failed_job_ids": [j.id for j in jobs[i:]]}) from None
+    return jobs
+
+
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=JobOut)
+def create_job(body: JobIn, session: SessionDep, team: TeamDep) -> Job:
+    stored = _validated(_kinds(), body.kind, body.params)
+    _check_owned_params(session, team, stored)
+    return _queue(session, team, body.kind, [stored])[0]
+
+
+@router.post("/batch", status_code=status.HTTP_201_CREATED, response_model=list[JobOut])
+def create_jobs(body: JobBatchIn, session: SessionDep, team: TeamDep) -> list[Job]:
+    """One job per clip with the same params (track every clip with a model, label them all): all are
+    validated before any is created, so a bad clip or param submits none."""
+    kinds = _kinds()
+    if body.kind in kinds and "clip_id" not in kinds[body.kind].Params.model_fields:
+        per_clip = sorted(k for k, m in kinds.items() if "clip_id" in m.Params.model_fields)
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                            {"error": f"a {body.kind} job takes no clip_id; one job per clip is for "
+                                      f"{', '.join(per_clip)}", "field": "kind"})
+    if "clip_id" in body.params:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                            {"error": "give the clips in clip_ids, not params.clip_id", "field": "params.clip_id"})
+    repeated = sorted(c for c, n in Counter(body.clip_ids).items() if n > 1)
+    if repeated:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                            {"error": f"clip_ids lists {', '.join(map(str, repeated))} more than once", "field": "clip_ids"})
+    stored = [_validated(kinds, body.kind, {**body.params, "clip_id": clip_id}) for clip_id in body.clip_ids]
+    for params in stored:
+        _check_owned_params(session, team, params)
+    return _queue(session, team, body.kind, stored)
 
 
 @router.get("", response_model=list[JobOut])
