@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import io
 import json
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -77,9 +79,23 @@ def test_runs_api_exports_and_evaluate_job(client: TestClient, make_team, run_jo
     assert exported[0]["center_cam"][2] == labels[0].center_3d[2] * 1.01
     assert [b["frame"] for b in exported if b["interpolated"]] == [3]
 
+    second = _perfect_run(_team_id(api_client, auth_headers), clip["id"], labels[:2])
+    bundle = api_client.get("/v1/runs/export", headers=auth_headers, params={"run_id": [run_id, second], "format": "mot"})
+    assert bundle.status_code == 200 and bundle.headers["content-type"] == "application/zip"
+    with zipfile.ZipFile(io.BytesIO(bundle.content)) as archive:
+        manifest = json.loads(archive.read("runs.json"))
+        files = {m["run_id"]: archive.read(m["file"]).decode().splitlines() for m in manifest}
+    assert [(m["run_id"], m["clip_id"], m["clip_name"]) for m in manifest] == [
+        (run_id, clip["id"], clip["name"]), (second, clip["id"], clip["name"])]
+    assert files[run_id] == mot and len(files[second]) == 2  # each run's file is its own export
+    assert [r["id"] for r in api_client.get("/v1/runs", headers=auth_headers, params={"offset": 1}).json()] == [run_id]
+    assert api_client.get("/v1/runs", headers=auth_headers, params={"model_version_id": 999}).json() == []
+
     other = {"Authorization": f"Bearer {make_team('other')}"}
-    for path in (f"/v1/runs/{run_id}", f"/v1/runs/{run_id}/tracks", f"/v1/runs/{run_id}/export?format=mot"):
+    for path in (f"/v1/runs/{run_id}", f"/v1/runs/{run_id}/tracks", f"/v1/runs/{run_id}/export?format=mot",
+                 f"/v1/runs/export?run_id={run_id}"):
         assert api_client.get(path, headers=other).status_code == 404
+    assert api_client.get("/v1/runs/export", headers=auth_headers).status_code == 422  # no run named
     assert api_client.get("/v1/runs", headers=other).json() == []
 
     job = run_job(api_client, auth_headers, "evaluate", {"run_id": run_id})

@@ -4,6 +4,7 @@ embedded job runner). Each test keeps a screenshot of its page under test-artifa
 from __future__ import annotations
 
 import io
+import json
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -296,7 +297,31 @@ def test_run_page_shows_metrics_and_exports(browser: object, service: Service, r
     row = page.locator(f"tr[data-run='{run['id']}']")
     row.wait_for()
     assert "71.0" in row.inner_text() and "80.0" in row.inner_text()  # HOTA and MOTA in percent
+    clip_id = page.locator(f"tr[data-run='{run['id']}'] td").nth(1).inner_text()
+    page.get_by_label("Clip").select_option(clip_id)  # narrowed to one clip, and the URL says so
+    page.wait_for_url(f"**/web/runs.html?clip={clip_id}")
+    shown = [int(r.get_attribute("data-run")) for r in page.locator("tr[data-run]").all()]
+    assert run["id"] in shown
+    with page.expect_download() as download:
+        page.get_by_role("button", name="Tracks (MOT zip)").click()
+    with zipfile.ZipFile(download.value.path()) as archive:  # the listed runs' tracks, a file each
+        manifest = json.loads(archive.read("runs.json"))
+        assert sorted(m["run_id"] for m in manifest) == sorted(shown)
+        mine = next(m["file"] for m in manifest if m["run_id"] == run["id"])
+        assert len(archive.read(mine).decode().splitlines()) == FRAMES
     keep(page, "runs")
+    from server.db.models import ModelVersion, TrackRun
+    from server.db.session import session_scope
+
+    with session_scope() as session:  # a model that tracked nothing: its runs are none, and nothing to export
+        idle = ModelVersion(team_id=session.get(TrackRun, run["id"]).team_id, name="idle", checkpoint_key="none", config={})
+        session.add(idle)
+        session.flush()
+        idle_id = idle.id
+    page.goto(f"/web/runs.html?clip={clip_id}&model={idle_id}")
+    page.get_by_text("No runs of this clip and model").wait_for()
+    assert page.get_by_role("button", name="Tracks (MOT zip)").is_disabled()
+    page.goto("/web/runs.html")
     row.click()
     page.get_by_test_id("metrics-table").first.wait_for()
     tables = page.get_by_test_id("metrics-table")
@@ -348,6 +373,13 @@ def test_models_page_lists_downloads_streams_with_and_deletes_a_model(browser: o
     page.wait_for_url(f"**/web/stream.html?model={model_id}")
     page.locator(f"[data-testid=model-version] option[value='{model_id}']").wait_for(state="attached")
     assert page.get_by_test_id("model-version").input_value() == str(model_id)
+    page.goto("/web/models.html")
+    row.get_by_role("link", name="Track…").click()  # the new-job form, tracking with this model
+    page.get_by_test_id("new-job").get_by_label("model_version_id").wait_for()
+    assert page.get_by_test_id("new-job").get_by_label("model_version_id").input_value() == str(model_id)
+    page.goto("/web/models.html")
+    row.get_by_role("link", name="Runs").click()
+    page.get_by_label("Model").filter(has=page.locator(f"option:checked[value='{model_id}']")).wait_for()
     page.goto("/web/models.html")
     page.on("dialog", lambda dialog: dialog.accept())
     row.get_by_test_id("delete").click()

@@ -1,5 +1,5 @@
 // Models: the team's trained or uploaded networks, what each learned from and how its training ended,
-// with its checkpoint, a live stream to track with it, and deletion.
+// with its checkpoint, the way to track clips with it (a job, or a live stream) and to its runs, and deletion.
 import { deleteButton, download, el, fmt, shell, teamModels, when } from "/web/app.js";
 
 // The last loss of each stage the network learned: the detector's total, the 3D centres' L3D, the matching's F1.
@@ -21,6 +21,8 @@ function modelTable(models, onDeleted) {
         el("td", {}, m.job_id != null ? el("a", { href: `/web/job.html?id=${m.job_id}` }, m.job_id) : "uploaded"),
         el("td", { class: "muted" }, when(m.created_at)),
         el("td", { style: "white-space:nowrap" },
+          el("a", { class: "button secondary", href: `/web/jobs.html?kind=track&model_version_id=${m.id}` }, "Track…"), " ",
+          el("a", { class: "button secondary", href: `/web/runs.html?model=${m.id}` }, "Runs"), " ",
           el("a", { class: "button secondary", href: `/web/stream.html?model=${m.id}` }, "Stream"), " ",
           el("button", { class: "secondary", "data-testid": "checkpoint",
             onclick: () => download(`/v1/models/${m.id}/checkpoint`, `model-${m.id}.pt`) }, "Checkpoint"), " ",

@@ -1,5 +1,6 @@
-// Runs: every tracking run of the team with its headline metrics, and deletion.
-import { api, deleteButton, el, rows, shell, when } from "/web/app.js";
+// Runs: the team's tracking runs with their headline metrics, narrowed to a clip or a model
+// (`runs.html?model=N&clip=C`), the listed runs' tracks in one zip, and deletion.
+import { api, deleteButton, download, el, param, rows, shell, showError, teamModels, when } from "/web/app.js";
 import { collectTables } from "/web/metrics.js";
 
 const headline = (run) => {
@@ -8,8 +9,10 @@ const headline = (run) => {
   return ["HOTA", "MOTA", "IDF1"].map((c) => (combined?.[c] == null ? "—" : (100 * combined[c]).toFixed(1)));
 };
 
-function runTable(runs, onDeleted) {
-  if (!runs.length) return el("div", { class: "empty" }, "No runs yet: submit a track job or stream a video.");
+function runTable(runs, onDeleted, narrowed) {
+  if (!runs.length) {
+    return el("div", { class: "empty" }, narrowed ? "No runs of this clip and model." : "No runs yet: submit a track job or stream a video.");
+  }
   return el("table", { class: "data", "data-testid": "run-table" },
     el("thead", {}, el("tr", {}, ["ID", "Clip", "Source", "Model", "HOTA %", "MOTA %", "IDF1 %", "Created", ""]
       .map((h, i) => el("th", { class: i >= 4 && i <= 6 ? "num" : null }, h)))),
@@ -23,8 +26,38 @@ function runTable(runs, onDeleted) {
     el("td", {}, deleteButton(`Run ${r.id}`, `/v1/runs/${r.id}`, `Delete run ${r.id} and its tracks?`, onDeleted))))));
 }
 
+const FORMATS = ["mot", "kitti", "json"];
+
+function filter(label, name, choices) {
+  const wanted = param(name) ?? "";
+  return el("select", { "aria-label": label, "data-filter": name }, el("option", { value: "" }, `all ${label.toLowerCase()}s`),
+    choices.map(([value, text]) => el("option", { value: String(value), selected: String(value) === wanted || null }, text)));
+}
+
 shell("runs", async (main) => {
-  const show = async () => main.replaceChildren(el("h1", {}, "Runs"),
-    el("div", { class: "panel" }, runTable(rows(await api("/v1/runs")), show)));
+  const [clips, models] = await Promise.all([api("/v1/clips"), teamModels()]);
+  const filters = [filter("Clip", "clip", rows(clips).map((c) => [c.id, `${c.id} · ${c.name}`])),
+    filter("Model", "model", models.map((m) => [m.id, `${m.id} · ${m.name}`]))];
+  const list = el("div", {}, el("div", { class: "empty" }, "Loading…"));
+  const message = el("div");
+  let shown = [];
+  const exports = FORMATS.map((f) => el("button", { class: "secondary", disabled: true, onclick: () =>
+    download(`/v1/runs/export?format=${f}&${shown.map((r) => `run_id=${r.id}`).join("&")}`, `runs-${f}.zip`)
+      .catch((e) => showError(message, e)) }, `Tracks (${f.toUpperCase()} zip)`));
+  const show = async () => {
+    const query = new URLSearchParams();
+    const [clip, model] = filters.map((f) => f.value);
+    if (clip) query.set("clip_id", clip);
+    if (model) query.set("model_version_id", model);
+    const here = new URLSearchParams(Object.entries({ clip, model }).filter(([, v]) => v)).toString();
+    history.replaceState(null, "", here ? `?${here}` : location.pathname);
+    shown = rows(await api(`/v1/runs?${query}`));
+    exports.forEach((b) => { b.disabled = !shown.length; });
+    list.replaceChildren(runTable(shown, show, Boolean(here)));
+  };
+  filters.forEach((f) => f.addEventListener("change", () => show().catch((e) => showError(list, e))));
+  main.replaceChildren(el("h1", {}, "Runs"), el("div", { class: "panel" },
+    el("div", { class: "controls", style: "padding-top:0" }, ...filters, el("span", { style: "flex:1" }),
+      el("span", { class: "muted" }, "These runs:"), ...exports), message, list));
   await show();
 });

@@ -1,7 +1,12 @@
-"""Tracking runs: list, inspect, their boxes by frame range, exports (MOTChallenge, KITTI, JSON), deletion."""
+"""Tracking runs: list, inspect, their boxes by frame range, exports (MOTChallenge, KITTI, JSON; one run, or
+several in a zip), deletion."""
 
 from __future__ import annotations
 
+import io
+import json
+import re
+import zipfile
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
@@ -9,19 +14,54 @@ from sqlalchemy import select
 
 from server.api.deps import IN_USE, SessionDep, TeamDep, owned, refuse_while_used
 from server.api.schemas_runs import RunOut, TrackBoxOut
-from server.db.models import TrackBox, TrackRun
+from server.db.models import Clip, TrackBox, TrackRun
 
 router = APIRouter(prefix="/v1/runs", tags=["runs"])
 MEDIA = {"mot": "text/plain", "kitti": "text/plain", "json": "application/json"}
+EXTENSION = {"mot": "txt", "kitti": "txt", "json": "json"}
+TrackFormat = Literal["mot", "kitti", "json"]
+MAX_EXPORTED_RUNS = 200
 
 
 @router.get("", response_model=list[RunOut])
-def list_runs(session: SessionDep, team: TeamDep, clip_id: int | None = None,
-              limit: Annotated[int, Query(ge=1, le=500)] = 100) -> list[TrackRun]:
+def list_runs(session: SessionDep, team: TeamDep, clip_id: int | None = None, model_version_id: int | None = None,
+              limit: Annotated[int, Query(ge=1, le=500)] = 100, offset: Annotated[int, Query(ge=0)] = 0) -> list[TrackRun]:
     query = select(TrackRun).where(TrackRun.team_id == team.id)
     if clip_id is not None:
         query = query.where(TrackRun.clip_id == clip_id)
-    return list(session.scalars(query.order_by(TrackRun.id.desc()).limit(limit)))
+    if model_version_id is not None:
+        query = query.where(TrackRun.model_version_id == model_version_id)
+    return list(session.scalars(query.order_by(TrackRun.id.desc()).limit(limit).offset(offset)))
+
+
+def _track_file(session: SessionDep, run_id: int, format: TrackFormat, frame_from: int | None = None,
+                frame_to: int | None = None) -> str:
+    from model.track.io import format_tracks
+    from worker.jobs.track import run_states
+
+    states, names = run_states(session, run_id, frame_from, frame_to)
+    return format_tracks(states, format, names)
+
+
+@router.get("/export", response_class=Response, responses={200: {"content": {"application/zip": {}}}})
+def export_runs(session: SessionDep, team: TeamDep,
+                run_id: Annotated[list[int], Query(min_length=1, max_length=MAX_EXPORTED_RUNS)],
+                format: TrackFormat = "mot") -> Response:
+    """Several runs' tracks in one zip (every clip tracked with a model, downloaded at once): a file per run,
+    named by its id and its clip, and `runs.json`, which says which run, clip and model each file is."""
+    runs = [owned(session, TrackRun, i, team) for i in dict.fromkeys(run_id)]
+    clips = {c.id: c.name for c in session.scalars(select(Clip).where(Clip.id.in_({r.clip_id for r in runs})))}
+    out, manifest = io.BytesIO(), []
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:
+        for run in runs:
+            clip = clips.get(run.clip_id)
+            name = f"run-{run.id}-{re.sub(r'[^A-Za-z0-9._-]+', '_', clip) if clip else 'no-clip'}.{EXTENSION[format]}"
+            archive.writestr(name, _track_file(session, run.id, format))
+            manifest.append({"file": name, "run_id": run.id, "clip_id": run.clip_id, "clip_name": clip,
+                             "model_version_id": run.model_version_id, "source": run.source})
+        archive.writestr("runs.json", json.dumps(manifest, indent=1))
+    return Response(out.getvalue(), media_type="application/zip",
+                    headers={"Content-Disposition": f'attachment; filename="runs-{format}.zip"'})
 
 
 @router.get("/{run_id}", response_model=RunOut)
@@ -59,16 +99,11 @@ def run_tracks(run_id: int, session: SessionDep, team: TeamDep,
 
 @router.get("/{run_id}/export")
 def export_run(run_id: int, session: SessionDep, team: TeamDep,
-               format: Literal["mot", "kitti", "json"] = "mot",
+               format: TrackFormat = "mot",
                frame_from: Annotated[int | None, Query(ge=0)] = None,
                frame_to: Annotated[int | None, Query(ge=0)] = None) -> Response:
     """MOTChallenge (1-based frames), KITTI tracking result lines, or JSON with 3D centres."""
-    from model.track.io import format_tracks
-    from worker.jobs.track import run_states
-
     owned(session, TrackRun, run_id, team)
     _frame_range(frame_from, frame_to)
-    states, names = run_states(session, run_id, frame_from, frame_to)
-    ext = "json" if format == "json" else "txt"
-    return Response(format_tracks(states, format, names), media_type=MEDIA[format],
-                    headers={"Content-Disposition": f'attachment; filename="run-{run_id}-{format}.{ext}"'})
+    return Response(_track_file(session, run_id, format, frame_from, frame_to), media_type=MEDIA[format],
+                    headers={"Content-Disposition": f'attachment; filename="run-{run_id}-{format}.{EXTENSION[format]}"'})
