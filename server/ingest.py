@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 from sqlalchemy.orm import Session
 
 from model.formats import kitti, mot
@@ -269,6 +269,20 @@ class AnnotationIn(BaseModel):
     location: tuple[float, float, float] | None = None
     rotation_y: float | None = None
     moving: bool | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_a_runs_export(cls, data: Any) -> Any:
+        """A run's JSON export (`box`, the tracker's 3D centres, `interpolated`) reads as annotations, so that
+        tracks corrected in another tool come back in the format they left in; the centres are the tracker's
+        guesses, not a box's location, and are dropped."""
+        if not isinstance(data, dict) or "box" not in data:
+            return data
+        box = data["box"]
+        if not isinstance(box, list) or len(box) != 4:
+            raise ValueError("box must be [x1, y1, x2, y2]")
+        rest = {k: v for k, v in data.items() if k not in ("box", "center_cam", "center_world", "interpolated")}
+        return {**rest, **dict(zip(("x1", "y1", "x2", "y2"), box, strict=True))}
 
 
 def _check_annotation(file: str, clip: Clip, ann: AnnotationIn, line: int | None, where: str) -> None:

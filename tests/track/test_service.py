@@ -115,6 +115,29 @@ def test_runs_api_exports_and_evaluate_job(client: TestClient, make_team, run_jo
     assert refused.status_code == 404
 
 
+def test_a_runs_exports_upload_back_as_the_clips_annotations(api_client: TestClient, auth_headers: dict, tiny_kitti,
+                                                              zip_dir, tmp_path: Path) -> None:
+    """Annotation teams pre-label with the tracker, correct the tracks in their own tool and upload them
+    back: every export format of a run reads as annotations, box for box."""
+    from model.formats.kitti import read_labels
+
+    root = tiny_kitti(tmp_path / "kitti", frames=6)
+    labels = read_labels(root / "training" / "label_02" / "0000.txt")
+    clip = _upload_kitti(api_client, auth_headers, root, zip_dir)
+    run_id = _perfect_run(_team_id(api_client, auth_headers), clip["id"], labels)
+    expected = [(o.frame, o.track_id + 7, *o.bbox) for o in labels]
+    for fmt, name in (("kitti", "0000.txt"), ("mot", "gt.txt"), ("json", "tracks.json")):
+        exported = api_client.get(f"/v1/runs/{run_id}/export", headers=auth_headers, params={"format": fmt}).content
+        put = api_client.put(f"/v1/clips/{clip['id']}/annotations", headers=auth_headers, files={"file": (name, exported)})
+        assert put.status_code == 200 and put.json()["count"] == len(labels), (fmt, put.text)
+        stored = api_client.get(f"/v1/clips/{clip['id']}/annotations", headers=auth_headers).json()
+        got = [(a["frame"], a["track_id"], *(round(a[k], 2) for k in ("x1", "y1", "x2", "y2"))) for a in stored]
+        assert got == expected, fmt
+    bad = b'[{"frame": 0, "track_id": 1, "cls": "Car", "box": [1, 2, 3], "score": 0.9}]'
+    put = api_client.put(f"/v1/clips/{clip['id']}/annotations", headers=auth_headers, files={"file": ("t.json", bad)})
+    assert put.status_code == 422 and "box must be [x1, y1, x2, y2]" in put.text and "t.json:1" in put.text
+
+
 def test_track_job_with_a_model_version(api_client: TestClient, auth_headers: dict, run_job, tiny_kitti, zip_dir,
                                         tmp_path: Path) -> None:
     from model.nets import NetConfig, P3DTrackModel, save_checkpoint
