@@ -80,6 +80,26 @@ def test_bad_upload_shows_the_error_plainly(browser: object, service: Service, t
     keep(page, "clips-upload-error")
 
 
+def test_several_files_upload_one_after_another_and_a_refused_one_is_named(browser: object, service: Service,
+                                                                           tmp_path: Path) -> None:
+    files = [tmp_path / "batch-a.zip", tmp_path / "batch-notes.txt", tmp_path / "batch-b.zip"]
+    files[0].write_bytes(kitti_zip(frames=2))
+    files[1].write_text("not a clip")
+    files[2].write_bytes(kitti_zip(frames=3))
+    page = open_page(browser, service)
+    page.goto("/web/clips.html")
+    page.get_by_test_id("upload-file").set_input_files([str(f) for f in files])
+    page.get_by_role("button", name="Upload").click()
+    page.get_by_test_id("upload-status").filter(has_text="Uploaded 2 of 3 clips").wait_for()
+    errors = page.get_by_test_id("error")
+    assert errors.count() == 1 and errors.inner_text().startswith("batch-notes.txt: field 'file': unsupported file type")
+    for name, frames in (("batch-a-0000", 2), ("batch-b-0000", 3)):
+        row = page.locator("tr[data-clip]", has_text=name)
+        row.wait_for()
+        assert row.locator("td").nth(3).inner_text() == str(frames)
+    keep(page, "clips-several")
+
+
 def canvas_pixel(page: object, test_id: str, x: int, y: int) -> list[int]:
     return page.evaluate(
         "([id, x, y]) => Array.from(document.querySelector(`[data-testid=${id}]`).getContext('2d')"

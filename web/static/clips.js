@@ -1,55 +1,73 @@
-// Clips: the team's clips, an upload form with progress, deletion, and jobs on all the clips at once.
+// Clips: the team's clips, an upload form (several files at once) with progress, deletion, and jobs on
+// all the clips at once.
 import { api, authHeaders, badge, clipJobLinks, deleteButton, el, fmt, rows, shell, showError, when, ApiError } from "/web/app.js";
 
+// One file's upload, its progress reported as it goes (XMLHttpRequest: fetch() reports no upload progress):
+// the new clip, or an ApiError with the server's words.
+function send(file, fields, onProgress) {
+  const body = new FormData();
+  body.append("file", file);
+  for (const [k, v] of Object.entries(fields)) if (v) body.append(k, v);
+  const xhr = new XMLHttpRequest();
+  xhr.open("POST", "/v1/clips");
+  for (const [k, v] of Object.entries(authHeaders())) xhr.setRequestHeader(k, v);
+  xhr.upload.onprogress = (e) => { if (e.lengthComputable) onProgress(e.loaded / e.total); };
+  return new Promise((resolve, reject) => {
+    xhr.onload = () => {
+      let reply = null;
+      try { reply = JSON.parse(xhr.responseText); } catch { reply = xhr.responseText; }
+      if (xhr.status >= 200 && xhr.status < 300) resolve(reply);
+      else reject(new ApiError(xhr.status, reply));
+    };
+    xhr.onerror = () => reject(new Error("network error"));
+    xhr.send(body);
+  });
+}
+
+// Several files upload one after another; one that is refused is reported by name and the rest go on.
 function uploadForm(onDone) {
-  const file = el("input", { type: "file", name: "file", required: true, accept: ".mp4,.avi,.mkv,.mov,.zip",
+  const file = el("input", { type: "file", name: "file", required: true, multiple: true, accept: ".mp4,.avi,.mkv,.mov,.zip",
     "data-testid": "upload-file" });
-  const name = el("input", { type: "text", name: "name", placeholder: "Name (optional)" });
+  const name = el("input", { type: "text", name: "name", placeholder: "Name (optional, one file)" });
   const sequence = el("input", { type: "text", name: "sequence", placeholder: "KITTI sequence, e.g. 0003",
     style: "width:190px" });
   const bar = el("div", { class: "progress", style: "flex:1;visibility:hidden" }, el("div", { style: "width:0" }));
   const status = el("span", { class: "muted", "data-testid": "upload-status" });
   const message = el("div");
   const submit = el("button", { type: "submit" }, "Upload");
-  const form = el("form", { class: "inline", onsubmit: (event) => {
+  const form = el("form", { class: "inline", onsubmit: async (event) => {
     event.preventDefault();
-    if (!file.files.length) return;
-    const body = new FormData();
-    body.append("file", file.files[0]);
-    if (name.value.trim()) body.append("name", name.value.trim());
-    if (sequence.value.trim()) body.append("sequence", sequence.value.trim());
-    // XMLHttpRequest: fetch() reports no upload progress.
-    const xhr = new XMLHttpRequest();
-    xhr.open("POST", "/v1/clips");
-    for (const [k, v] of Object.entries(authHeaders())) xhr.setRequestHeader(k, v);
-    xhr.upload.onprogress = (e) => {
-      if (!e.lengthComputable) return;
-      bar.firstChild.style.width = `${(100 * e.loaded) / e.total}%`;
-      status.textContent = e.loaded < e.total ? `Uploading ${Math.round((100 * e.loaded) / e.total)}%` : "Processing…";
-    };
-    xhr.onload = () => {
-      submit.disabled = false;
-      let body = null;
-      try { body = JSON.parse(xhr.responseText); } catch { body = xhr.responseText; }
-      if (xhr.status >= 200 && xhr.status < 300) {
-        status.textContent = `Uploaded clip ${body.id} (${body.num_frames} frames)`;
-        message.replaceChildren();
-        form.reset();
-        onDone();
-      } else {
-        status.textContent = "Upload failed";
-        showError(message, new ApiError(xhr.status, body));
-      }
-      bar.style.visibility = "hidden";
-    };
-    xhr.onerror = () => { submit.disabled = false; status.textContent = "Network error"; };
+    const files = [...file.files];
+    if (!files.length) return;
     submit.disabled = true;
     bar.style.visibility = "visible";
-    status.textContent = "Uploading 0%";
-    xhr.send(body);
+    message.replaceChildren();
+    const uploaded = [];
+    const failed = [];
+    for (const [i, f] of files.entries()) {
+      const which = files.length > 1 ? ` ${i + 1}/${files.length} (${f.name})` : "";
+      const fields = { name: files.length === 1 ? name.value.trim() : "", sequence: sequence.value.trim() };
+      try {
+        uploaded.push(await send(f, fields, (done) => {
+          bar.firstChild.style.width = `${100 * done}%`;
+          status.textContent = done < 1 ? `Uploading${which} ${Math.round(100 * done)}%` : `Processing${which}…`;
+        }));
+      } catch (error) {
+        const named = error.message.includes(f.name) ? error.message : `${f.name}: ${error.message}`;
+        failed.push(el("div", { class: "error", "data-testid": "error" }, named));
+      }
+      onDone();
+    }
+    status.textContent = uploaded.length === 1 && !failed.length
+      ? `Uploaded clip ${uploaded[0].id} (${uploaded[0].num_frames} frames)`
+      : `Uploaded ${uploaded.length} of ${files.length} clips${uploaded.length ? ` (${uploaded.map((c) => c.id).join(", ")})` : ""}`;
+    message.replaceChildren(...failed);
+    if (!failed.length) form.reset();
+    submit.disabled = false;
+    bar.style.visibility = "hidden";
   } }, file, name, sequence, submit, bar, status);
-  return el("div", { class: "panel" }, el("h2", {}, "Upload a clip"),
-    el("p", { class: "muted" }, "A video, a zip of images, or a zip of a KITTI tracking or MOTChallenge sequence."),
+  return el("div", { class: "panel" }, el("h2", {}, "Upload clips"),
+    el("p", { class: "muted" }, "Videos, zips of images, or zips of a KITTI tracking or MOTChallenge sequence; several at once upload one after another."),
     form, message);
 }
 
