@@ -227,6 +227,10 @@ def test_jobs_page_submits_one_job_per_clip_and_a_train_jobs_labels_per_clip(bro
     job_ids = [int(links.nth(i).get_attribute("href").rsplit("=", 1)[1]) for i in range(2)]
     for job_id in job_ids:
         page.locator(f"tr[data-job='{job_id}']").wait_for()  # the list shows the new jobs at once
+    page.get_by_label("Kind", exact=True).select_option("pseudolabel")  # the list narrowed to a kind
+    page.locator(f"tr[data-job='{job_ids[0]}']").wait_for(state="detached")
+    assert page.locator(f"tr[data-job='{label_job}']").count() == 1
+    page.get_by_label("Kind", exact=True).select_option("")
     with api(service) as client:
         probes = [client.get(f"/v1/jobs/{i}").json() for i in job_ids]
     assert sorted((j["clip_id"], j["params"]["max_thumbnails"]) for j in probes) == sorted(

@@ -1,5 +1,5 @@
 // Jobs: a new job (pseudo-label, train, track, evaluate; one per clip for several clips), every job of the
-// team with its live progress; cancel the unfinished ones.
+// team with its live progress (narrowed to a kind or a state); cancel the unfinished ones.
 import { api, badge, el, progressBar, rows, shell, showError, when } from "/web/app.js";
 import { newJobPanel } from "/web/job-form.js";
 import { FINAL, cancelButton } from "/web/job-actions.js";
@@ -29,19 +29,22 @@ function jobTable(jobs, refresh) {
 shell("jobs", async (main) => {
   const state = el("select", { "aria-label": "State" },
     ["", "queued", "running", "succeeded", "failed", "cancelled"].map((s) => el("option", { value: s }, s || "all states")));
+  const kinds = (await api("/v1/jobs/kinds")).map((k) => k.kind).sort();
+  const kind = el("select", { "aria-label": "Kind" }, ["", ...kinds].map((k) => el("option", { value: k }, k || "all kinds")));
   const list = el("div", {}, el("div", { class: "empty" }, "Loading…"));
   let timer = null;
   const refresh = async () => {
     clearTimeout(timer);
     try {
-      const jobs = rows(await api(`/v1/jobs${state.value ? `?state=${state.value}` : ""}`));
+      const query = new URLSearchParams(Object.entries({ state: state.value, kind: kind.value }).filter(([, v]) => v));
+      const jobs = rows(await api(`/v1/jobs?${query}`));
       list.replaceChildren(jobTable(jobs, refresh));
       if (jobs.some((j) => !FINAL.has(j.state))) timer = setTimeout(refresh, POLL_MS);
     } catch (error) { showError(list, error); }
   };
-  state.addEventListener("change", refresh);
+  [state, kind].forEach((f) => f.addEventListener("change", refresh));
   main.replaceChildren(el("h1", {}, "Jobs"), await newJobPanel(new URLSearchParams(location.search), refresh),
     el("div", { class: "panel" }, el("div", { class: "controls", style: "padding-top:0" }, el("h2", { style: "margin:0" },
-      "All jobs"), el("span", { style: "flex:1" }), state), list));
+      "All jobs"), el("span", { style: "flex:1" }), kind, state), list));
   await refresh();
 });
