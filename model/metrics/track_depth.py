@@ -14,6 +14,8 @@ Eigen's metric, as the paper reports it, keeps them, and "all" does too.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -82,15 +84,36 @@ def centred_states(states: list[TrackState]) -> tuple[dict[int, np.ndarray], dic
             {f: np.array([s.center_cam for s in group]) for f, group in by_frame.items()})
 
 
+class DepthPairs(NamedTuple):
+    """Each result centre paired with a true object: predicted and true depth, and the object's kind."""
+
+    pred: np.ndarray
+    truth: np.ndarray
+    moving: np.ndarray | None  # None: no poses to tell
+    truncated: np.ndarray
+
+
+def depth_pairs(labels: list[KittiObject], states: list[TrackState], poses: np.ndarray | None = None,
+                moving_threshold: float = 1.0) -> DepthPairs:
+    boxes, centers = centred_states(states)
+    pairs = match_to_truth(labels, boxes)
+    moving = moving_objects(labels, poses, moving_threshold) if poses is not None else set()
+    return DepthPairs(np.array([centers[f][r, 2] for f, r, _ in pairs], np.float64),
+                      np.array([o.center_3d[2] for _, _, o in pairs], np.float64),
+                      np.array([o.track_id in moving for _, _, o in pairs], bool) if poses is not None else None,
+                      np.array([is_truncated(o) for _, _, o in pairs], bool))
+
+
+def pooled(parts: list[DepthPairs]) -> DepthPairs:
+    """The pairs of several clips as one set (a model scored over all of them); static and moving only
+    where every clip could tell them."""
+    moving = None if any(p.moving is None for p in parts) else np.concatenate([p.moving for p in parts])
+    return DepthPairs(np.concatenate([p.pred for p in parts]), np.concatenate([p.truth for p in parts]), moving,
+                      np.concatenate([p.truncated for p in parts]))
+
+
 def track_depth_metrics(labels: list[KittiObject], states: list[TrackState], poses: np.ndarray | None = None,
                         max_depth: float = 75.0, moving_threshold: float = 1.0) -> dict[str, dict[str, float]]:
     """Depth metrics of result centres (z, camera frame) for "all", "ahead" / "beside", "static" / "moving"
     and "untruncated" / "truncated" objects."""
-    boxes, centers = centred_states(states)
-    pairs = match_to_truth(labels, boxes)
-    moving = moving_objects(labels, poses, moving_threshold) if poses is not None else set()
-    pred = np.array([centers[f][r, 2] for f, r, _ in pairs])
-    truth = np.array([o.center_3d[2] for _, _, o in pairs])
-    is_moving = np.array([o.track_id in moving for _, _, o in pairs], bool) if poses is not None else None
-    truncated = np.array([is_truncated(o) for _, _, o in pairs], bool)
-    return split_metrics(pred, truth, is_moving, truncated, max_depth)
+    return split_metrics(*depth_pairs(labels, states, poses, moving_threshold), max_depth)

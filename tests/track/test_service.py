@@ -114,6 +114,21 @@ def test_runs_api_exports_and_evaluate_job(client: TestClient, make_team, run_jo
     refused = api_client.post("/v1/jobs", headers=other, json={"kind": "evaluate", "params": {"run_id": run_id}})
     assert refused.status_code == 404
 
+    # Several runs scored together (a model over many clips): each its own figures, and the combined ones.
+    together = run_job(api_client, auth_headers, "evaluate", {"run_ids": [run_id, second]})
+    assert together["state"] == "succeeded", together.get("error")
+    result = together["result"]
+    assert result["runs"][str(second)]["MOTA"] == pytest.approx(2 / 6)  # 2 of the clip's 6 boxes
+    assert result["runs"][str(run_id)]["MOTA"] == 1.0 and result["MOTA"] == pytest.approx(8 / 12)
+    assert result["depth_count"] == 8 and result["depth_abs_rel"] == pytest.approx(0.01)
+    stored = api_client.get(f"/v1/runs/{second}", headers=auth_headers).json()["metrics"]
+    assert stored["tracking"]["MOTA"] == pytest.approx(2 / 6) and stored["depth"]["all"]["count"] == 2
+    for params in ({"run_id": run_id, "run_ids": [second]}, {}, {"run_ids": [second, second]}):
+        response = api_client.post("/v1/jobs", headers=auth_headers, json={"kind": "evaluate", "params": params})
+        assert response.status_code == 422, params
+    response = api_client.post("/v1/jobs", headers=other, json={"kind": "evaluate", "params": {"run_ids": [second]}})
+    assert response.status_code == 404
+
 
 def test_a_runs_exports_upload_back_as_the_clips_annotations(api_client: TestClient, auth_headers: dict, tiny_kitti,
                                                               zip_dir, tmp_path: Path) -> None:

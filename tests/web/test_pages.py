@@ -194,7 +194,7 @@ def test_jobs_page_builds_its_form_from_each_kinds_schema_and_submits(browser: o
 
 def test_jobs_page_submits_one_job_per_clip_and_a_train_jobs_labels_per_clip(browser: object, service: Service,
                                                                              clip: dict) -> None:
-    from server.db.models import Clip, Job
+    from server.db.models import Clip, Job, TrackBox, TrackRun
     from server.db.session import session_scope
 
     with api(service) as client:
@@ -255,6 +255,20 @@ def test_jobs_page_submits_one_job_per_clip_and_a_train_jobs_labels_per_clip(bro
     page.goto(f"/web/jobs.html?from={train_id}")  # run again: each clip keeps its labels
     form.get_by_label(f"labels of clip {clip['id']}").wait_for()
     assert form.get_by_label(f"labels of clip {clip['id']}").input_value() == str(label_job)
+
+    with session_scope() as session:  # a run to evaluate: one run_id, and the runs list left empty
+        scored = TrackRun(team_id=session.get(Clip, clip["id"]).team_id, clip_id=clip["id"], source="upload")
+        session.add(scored)
+        session.flush()
+        session.add(TrackBox(run_id=scored.id, frame=0, track_id=1, cls="Car", score=0.9, x1=1, y1=2, x2=30, y2=40))
+        scored_id = scored.id
+    page.goto(f"/web/jobs.html?kind=evaluate&run_id={scored_id}")
+    form.get_by_role("button", name="Submit job").click()
+    page.wait_for_url("**/web/job.html?id=*")
+    page.locator(".badge.succeeded").wait_for()
+    with api(service) as client:
+        evaluated = client.get(f"/v1/jobs/{int(page.url.rsplit('=', 1)[1])}").json()
+    assert evaluated["params"]["run_id"] == scored_id and evaluated["params"]["run_ids"] is None
 
 
 def test_jobs_page_cancels_a_running_job(browser: object, service: Service, clip: dict) -> None:
@@ -334,6 +348,10 @@ def test_run_page_shows_metrics_and_exports(browser: object, service: Service, r
         mine = next(m["file"] for m in manifest if m["run_id"] == run["id"])
         assert len(archive.read(mine).decode().splitlines()) == FRAMES
     keep(page, "runs")
+    page.get_by_role("link", name="Evaluate together…").click()  # the evaluate form with the listed runs
+    chosen = page.get_by_test_id("new-job").get_by_label("run_ids")
+    chosen.wait_for()
+    assert sorted(chosen.evaluate("s => [...s.selectedOptions].map(o => Number(o.value))")) == sorted(shown)
     from server.db.models import ModelVersion, TrackRun
     from server.db.session import session_scope
 

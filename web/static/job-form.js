@@ -7,7 +7,7 @@
 import { api, el, rows, showError, teamModels, when } from "/web/app.js";
 
 // Parameters that take the id of one of the team's rows, and which list they come from.
-const PICKS = { clip_id: "clips", clip_ids: "clips", run_id: "runs", model_version_id: "models",
+const PICKS = { clip_id: "clips", clip_ids: "clips", run_id: "runs", run_ids: "runs", model_version_id: "models",
   init_model_version_id: "models" };
 // The kinds in the order of the loop (labels, a network, tracks, scores), any other kind after them.
 const FLOW = ["pseudolabel", "train", "track", "evaluate"];
@@ -86,7 +86,8 @@ function field(name, spec, required, picks, preset, form) {
       [...select.options].forEach((o) => { o.selected = true; });
       select.dispatchEvent(new Event("change"));
     } }, `All ${PICKS[name]}`);
-    return [el("span", { class: "pick" }, select, all), () => chosen(select), select];
+    const read = () => (chosen(select).length || required ? chosen(select) : undefined);  // none: the default
+    return [el("span", { class: "pick" }, select, all), read, select];
   }
   if (spec.enum) {
     const select = el("select", { id }, spec.nullable ? [option("", "(none)")] : [],
@@ -145,7 +146,7 @@ function paramsForm(schema, picks, preset) {
 async function submitJobs(kind, params, message, onSubmitted) {
   const clips = params.clip_id;
   if (!Array.isArray(clips) || clips.length < 2) {
-    const job = await api("/v1/jobs", { method: "POST", body: { kind, params: { ...params, clip_id: clips?.[0] ?? clips } } });
+    const job = await api("/v1/jobs", { method: "POST", body: { kind, params: { ...params, clip_id: Array.isArray(clips) ? clips[0] : clips } } });
     location.href = `/web/job.html?id=${job.id}`;
     return;
   }

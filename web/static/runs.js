@@ -1,5 +1,5 @@
 // Runs: the team's tracking runs with their headline metrics, narrowed to a clip or a model
-// (`runs.html?model=N&clip=C`), the listed runs' tracks in one zip, and deletion.
+// (`runs.html?model=N&clip=C`), the listed runs scored together or their tracks in one zip, and deletion.
 import { api, deleteButton, download, el, param, rows, shell, showError, teamModels, when } from "/web/app.js";
 import { collectTables } from "/web/metrics.js";
 
@@ -44,6 +44,7 @@ shell("runs", async (main) => {
   const exports = FORMATS.map((f) => el("button", { class: "secondary", disabled: true, onclick: () =>
     download(`/v1/runs/export?format=${f}&${shown.map((r) => `run_id=${r.id}`).join("&")}`, `runs-${f}.zip`)
       .catch((e) => showError(message, e)) }, `Tracks (${f.toUpperCase()} zip)`));
+  const evaluate = el("a", { class: "button secondary" }, "Evaluate together…");
   const show = async () => {
     const query = new URLSearchParams();
     const [clip, model] = filters.map((f) => f.value);
@@ -53,11 +54,13 @@ shell("runs", async (main) => {
     history.replaceState(null, "", here ? `?${here}` : location.pathname);
     shown = rows(await api(`/v1/runs?${query}`));
     exports.forEach((b) => { b.disabled = !shown.length; });
+    evaluate.href = `/web/jobs.html?kind=evaluate&run_ids=${shown.map((r) => r.id).join(",")}`;
+    evaluate.style.display = shown.length ? "" : "none";
     list.replaceChildren(runTable(shown, show, Boolean(here)));
   };
   filters.forEach((f) => f.addEventListener("change", () => show().catch((e) => showError(list, e))));
   main.replaceChildren(el("h1", {}, "Runs"), el("div", { class: "panel" },
     el("div", { class: "controls", style: "padding-top:0" }, ...filters, el("span", { style: "flex:1" }),
-      el("span", { class: "muted" }, "These runs:"), ...exports), message, list));
+      el("span", { class: "muted" }, "These runs:"), evaluate, ...exports), message, list));
   await show();
 });

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, model_validator
 
 from worker.jobs.base import JobContext, JobFailed, load_clip
 
@@ -13,9 +13,23 @@ KIND = "evaluate"
 
 
 class Params(BaseModel):
-    run_id: int
+    run_id: int | None = Field(None, description="the run to score")
+    run_ids: list[int] | None = Field(None, min_length=1, max_length=500,
+                                      description="several runs scored together (a model over many clips): each "
+                                                  "run's own figures, and the combined ones in the job's result")
     protocol: Literal["kitti", "mot"] = "kitti"
     cls: Literal["car", "pedestrian"] | None = Field(None, description="KITTI class to score (default car)")
+
+    @model_validator(mode="after")
+    def _runs_named_once(self) -> Params:
+        if (self.run_id is None) == (self.run_ids is None):
+            raise ValueError("give run_id (one run) or run_ids (several), not both or neither")
+        if self.run_ids is not None and len(set(self.run_ids)) < len(self.run_ids):
+            raise ValueError("run_ids lists a run more than once")
+        return self
+
+    def runs(self) -> list[int]:
+        return [self.run_id] if self.run_ids is None else self.run_ids
 
 
 def mot_ground_truth(labels) -> str:
@@ -24,29 +38,29 @@ def mot_ground_truth(labels) -> str:
                    f"{o.bbox[3] - o.bbox[1]},1,-1,-1,-1\n" for o in labels if o.track_id >= 0 and o.type != "DontCare")
 
 
-def run(ctx: JobContext, params: Params) -> dict:
-    from model.formats.errors import FormatError
-    from model.metrics.evaluate import evaluate, json_safe
+def _sequence(ctx: JobContext, params: Params, run_id: int, name: str, clips: dict) -> tuple:
+    """One run as a sequence of the evaluation (its results and its clip's ground truth written under
+    `name`), and its depth pairs; each clip is materialised once, however many runs it has."""
     from model.metrics.protocols import SequenceFiles
-    from model.metrics.track_depth import track_depth_metrics
+    from model.metrics.track_depth import depth_pairs
     from model.track.io import format_tracks
     from server.db.models import TrackRun
     from worker.jobs.track import run_states
 
     with ctx.session() as session:
-        run_row = session.get(TrackRun, params.run_id)
+        run_row = session.get(TrackRun, run_id)
         if run_row is None or run_row.team_id != ctx.team_id:
-            raise JobFailed(f"run {params.run_id} not found")
+            raise JobFailed(f"run {run_id} not found")
         if run_row.clip_id is None:
-            raise JobFailed(f"run {params.run_id} has no clip to take ground truth from")
+            raise JobFailed(f"run {run_id} has no clip to take ground truth from")
         clip_id = run_row.clip_id
-        states, names = run_states(session, params.run_id)
-    ctx.progress(0.1, "materialize")
-    seq = load_clip(ctx, clip_id, require_images=False, require_labels=True)
+        states, names = run_states(session, run_id)
+    if clip_id not in clips:
+        clips[clip_id] = load_clip(ctx, clip_id, require_images=False, require_labels=True)
+    seq = clips[clip_id]
     if not seq.labels:
-        raise JobFailed(f"clip {clip_id} has no annotations to evaluate against")
-    ctx.progress(0.3, "scoring")
-    folder = ctx.workdir / "eval"
+        raise JobFailed(f"clip {clip_id} (of run {run_id}) has no annotations to evaluate against")
+    folder = ctx.workdir / "eval" / name
     folder.mkdir(parents=True, exist_ok=True)
     result, gt = folder / "result.txt", folder / "gt.txt"
     if params.protocol == "kitti":
@@ -56,16 +70,40 @@ def run(ctx: JobContext, params: Params) -> dict:
         result.write_text(format_tracks(states, "mot"))
         gt.write_text(mot_ground_truth(seq.labels))
     num_frames = max([seq.num_frames, *(o.frame + 1 for o in seq.labels), *(s.frame + 1 for s in states)])
+    return SequenceFiles(name, gt, result, num_frames), depth_pairs(seq.labels, states, seq.poses)
+
+
+def _summary(tracking: dict, depth: dict) -> dict:
+    return {**{k: tracking[k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")}, "IDSW": int(tracking["IDSW"]),
+            "depth_abs_rel": depth["all"]["abs_rel"], "depth_delta1": depth["all"]["delta1"],
+            "depth_count": depth["all"]["count"]}
+
+
+def run(ctx: JobContext, params: Params) -> dict:
+    from model.formats.errors import FormatError
+    from model.metrics.evaluate import evaluate, json_safe
+    from model.metrics.track_depth import pooled, split_metrics
+    from server.db.models import TrackRun
+
+    runs, clips, sequences, pairs = params.runs(), {}, [], []
+    for i, run_id in enumerate(runs):
+        ctx.progress(0.6 * i / len(runs), f"materialize run {i + 1}/{len(runs)}")
+        sequence, depth = _sequence(ctx, params, run_id, f"{i:04d}", clips)
+        sequences.append(sequence)
+        pairs.append(depth)
+    ctx.progress(0.6, "scoring")
     try:
-        scores = evaluate([SequenceFiles("0000", gt, result, num_frames)], params.protocol, params.cls)
+        scores = evaluate(sequences, params.protocol, params.cls)
     except FormatError as exc:
         raise JobFailed(str(exc)) from exc
-    metrics = json_safe({"protocol": params.protocol, "tracking": scores["COMBINED"],
-                         "depth": track_depth_metrics(seq.labels, states, seq.poses)})
+    per_run = {run_id: json_safe({"protocol": params.protocol, "tracking": scores[s.name], "depth": split_metrics(*p)})
+               for run_id, s, p in zip(runs, sequences, pairs, strict=True)}
     with ctx.session() as session:
-        session.get(TrackRun, params.run_id).metrics = metrics
+        for run_id, metrics in per_run.items():
+            session.get(TrackRun, run_id).metrics = metrics
     ctx.progress(1.0, "done")
-    depth = metrics["depth"]["all"]
-    return {"run_id": params.run_id, **{k: metrics["tracking"][k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")},
-            "IDSW": int(metrics["tracking"]["IDSW"]), "depth_abs_rel": depth["abs_rel"], "depth_delta1": depth["delta1"],
-            "depth_count": depth["count"]}
+    if params.run_ids is None:
+        return {"run_id": params.run_id, **_summary(per_run[params.run_id]["tracking"], per_run[params.run_id]["depth"])}
+    combined = json_safe({"tracking": scores["COMBINED"], "depth": split_metrics(*pooled(pairs))})
+    return {"run_ids": runs, **_summary(combined["tracking"], combined["depth"]), "combined": combined,
+            "runs": {str(run_id): _summary(m["tracking"], m["depth"]) for run_id, m in per_run.items()}}

@@ -24,7 +24,7 @@ JobState = Literal[JOB_STATES]  # type: ignore[valid-type]
 
 # Params naming the team's rows: another team's id (or a missing one) is a 404 at submission, not a failed job.
 OWNED_PARAMS = {"clip_id": Clip, "clip_ids": Clip, "model_version_id": ModelVersion, "init_model_version_id": ModelVersion,
-                "run_id": TrackRun, "pseudolabel_job_ids": Job}
+                "run_id": TrackRun, "run_ids": TrackRun, "pseudolabel_job_ids": Job}
 
 
 def _kinds() -> dict:
