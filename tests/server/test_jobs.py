@@ -127,7 +127,8 @@ def test_progress_stream_and_cancel(api_client: TestClient, auth_headers: dict, 
 
 def test_what_a_running_job_uses_is_not_deleted_under_it(api_client: TestClient, auth_headers: dict,
                                                         tiny_video: Callable, wait_job: Callable, tmp_path: Path) -> None:
-    """A clip a job reads and a run a job writes are refused with the job named; once it ends, they go."""
+    """A clip a job reads (itself, or through a run it scores) and a run a job writes are refused with the
+    job named; once it ends, they go."""
     clip_id = _clip(api_client, auth_headers, tiny_video(tmp_path / "v.mp4", frames=6))
     slow = {"clip_id": clip_id, "frame_delay_s": 2.0}
     probe_id = api_client.post("/v1/jobs", headers=auth_headers, json={"kind": "probe", "params": slow}).json()["id"]
@@ -136,7 +137,7 @@ def test_what_a_running_job_uses_is_not_deleted_under_it(api_client: TestClient,
         scored = TrackRun(team_id=team_id, clip_id=clip_id)
         session.add(scored)
         session.flush()
-        evaluate = Job(team_id=team_id, kind="evaluate", state="running", params={"run_id": scored.id})
+        evaluate = Job(team_id=team_id, kind="evaluate", state="running", params={"run_ids": [scored.id]})
         session.add(evaluate)
         session.flush()
         run_id, evaluate_id = scored.id, evaluate.id
@@ -146,9 +147,11 @@ def test_what_a_running_job_uses_is_not_deleted_under_it(api_client: TestClient,
         assert f"job {job_id} (" in refused.json()["detail"] and "cancel it" in refused.json()["detail"]
         assert api_client.get(path, headers=auth_headers).status_code == 200
     api_client.delete(f"/v1/jobs/{probe_id}", headers=auth_headers)
+    assert wait_job(api_client, auth_headers, probe_id)["state"] == "cancelled"
+    refused = api_client.delete(f"/v1/clips/{clip_id}", headers=auth_headers)  # the evaluate job reads it too
+    assert refused.status_code == 409 and f"evaluate job {evaluate_id} (running)" in refused.json()["detail"]
     with session_scope() as session:
         session.get(Job, evaluate_id).state = "succeeded"
-    assert wait_job(api_client, auth_headers, probe_id)["state"] == "cancelled"
     for path in (f"/v1/runs/{run_id}", f"/v1/clips/{clip_id}"):
         assert api_client.delete(path, headers=auth_headers).status_code == 204
         assert api_client.get(path, headers=auth_headers).status_code == 404

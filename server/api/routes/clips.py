@@ -19,7 +19,7 @@ from server import clips, ingest
 from server.api.deps import IN_USE, SessionDep, SettingsDep, StorageDep, TeamDep, owned, refuse_while_used
 from server.api.schemas import ClipOut, ReplacedOut
 from server.config import Settings
-from server.db.models import Annotation, CameraPose, Clip
+from server.db.models import Annotation, CameraPose, Clip, TrackRun
 from server.safezip import LimitExceeded
 
 router = APIRouter(prefix="/v1/clips", tags=["clips"])
@@ -79,7 +79,9 @@ def delete_clip(clip_id: int, session: SessionDep, team: TeamDep, storage: Stora
     """Delete a clip, its frames, annotations and pseudo labels (its runs stay, without a clip); refused while
     a job reads it."""
     clip = owned(session, Clip, clip_id, team)
-    refuse_while_used(session, team, f"clip {clip_id}", lambda p: clip_id in p.get("clip_ids", [p.get("clip_id")]))
+    runs = set(session.scalars(select(TrackRun.id).where(TrackRun.clip_id == clip_id)))  # an evaluate job reads it through them
+    refuse_while_used(session, team, f"clip {clip_id}", lambda p: clip_id in p.get("clip_ids", [p.get("clip_id")])
+                      or bool(runs.intersection(p.get("run_ids") or [p.get("run_id")])))
     session.delete(clip)
     session.commit()
     storage.delete_prefix(clips.clip_prefix(clip_id))
