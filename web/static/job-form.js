@@ -66,7 +66,7 @@ function labelChoice(clipSelect, labelJobs, earlierClips, earlier) {
 }
 
 // One parameter's control and how to read it: undefined leaves the parameter to its default. `form` holds
-// the controls made so far (a later one may follow an earlier one) and whether the kind takes several clips.
+// the controls made so far (a later one may follow an earlier one) and the preset parameters.
 function field(name, spec, required, picks, preset, form) {
   const id = `param-${name}`;
   const given = preset ?? spec.default;
@@ -95,8 +95,8 @@ function field(name, spec, required, picks, preset, form) {
     return [select, () => (select.value === "" ? undefined : select.value)];
   }
   if (spec.type === "array" && spec.items?.enum) {
-    const chosen = new Set(list(given));
-    const boxes = spec.items.enum.map((v) => el("input", { type: "checkbox", value: v, checked: chosen.has(v) || null }));
+    const ticked = new Set(list(given));
+    const boxes = spec.items.enum.map((v) => el("input", { type: "checkbox", value: v, checked: ticked.has(v) || null }));
     return [el("span", { class: "checks", "data-field": name }, spec.items.enum.map((v, i) => el("label", {}, boxes[i], ` ${v}`))),
       () => boxes.filter((b) => b.checked).map((b) => b.value)];
   }
