@@ -89,14 +89,28 @@ def test_runs_api_exports_and_evaluate_job(client: TestClient, make_team, run_jo
         (run_id, clip["id"], clip["name"]), (second, clip["id"], clip["name"])]
     assert files[run_id] == mot and len(files[second]) == 2  # each run's file is its own export
     assert [r["id"] for r in api_client.get("/v1/runs", headers=auth_headers, params={"offset": 1}).json()] == [run_id]
+    by_clip = api_client.get("/v1/runs/export", headers=auth_headers, params={"clip_id": clip["id"]})  # the list's filters
+    with zipfile.ZipFile(io.BytesIO(by_clip.content)) as archive:
+        assert sorted(m["run_id"] for m in json.loads(archive.read("runs.json"))) == sorted([run_id, second])
+    none = api_client.get("/v1/runs/export", headers=auth_headers, params={"model_version_id": 999})
+    with zipfile.ZipFile(io.BytesIO(none.content)) as archive:
+        assert json.loads(archive.read("runs.json")) == []
     assert api_client.get("/v1/runs", headers=auth_headers, params={"model_version_id": 999}).json() == []
 
     other = {"Authorization": f"Bearer {make_team('other')}"}
     for path in (f"/v1/runs/{run_id}", f"/v1/runs/{run_id}/tracks", f"/v1/runs/{run_id}/export?format=mot",
                  f"/v1/runs/export?run_id={run_id}"):
         assert api_client.get(path, headers=other).status_code == 404
-    assert api_client.get("/v1/runs/export", headers=auth_headers).status_code == 422  # no run named
     assert api_client.get("/v1/runs", headers=other).json() == []
+    from server.db.models import TrackRun
+    from server.db.session import session_scope
+
+    other_id = _team_id(api_client, other)
+    with session_scope() as session:  # more runs than one zip holds: narrow them first
+        session.add_all(TrackRun(team_id=other_id, source="upload", config={}) for _ in range(1001))
+    too_many = api_client.get("/v1/runs/export", headers=other)
+    assert too_many.status_code == 422 and "more than 1000 runs match" in too_many.text
+    assert len(api_client.get("/v1/runs", headers=other, params={"limit": 1000}).json()) == 1000
 
     job = run_job(api_client, auth_headers, "evaluate", {"run_id": run_id})
     assert job["state"] == "succeeded", job.get("error")

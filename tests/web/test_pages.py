@@ -309,6 +309,22 @@ def test_another_team_sees_nothing(browser: object, service: Service, clip: dict
     keep(page, "other-team")
 
 
+def test_a_full_list_says_it_shows_only_the_latest(browser: object, service: Service) -> None:
+    from server.db.models import TrackRun
+    from server.db.session import session_scope
+
+    with api(service, service.other_key) as client:
+        team_id = client.get("/v1/team").json()["id"]
+    with session_scope() as session:
+        session.add_all(TrackRun(team_id=team_id, source="upload", config={}) for _ in range(1000))
+    page = open_page(browser, service, service.other_key)
+    page.goto("/web/runs.html")
+    page.get_by_test_id("list-full").filter(has_text="The latest 1000 runs are shown.").wait_for()
+    assert page.locator("tr[data-run]").count() == 1000
+    with session_scope() as session:
+        session.query(TrackRun).filter(TrackRun.team_id == team_id).delete()
+
+
 def test_live_3d_viewer_opens_from_the_clip_page(browser: object, service: Service, clip: dict) -> None:
     page = open_page(browser, service)
     page.goto(f"/web/clip.html?id={clip['id']}")

@@ -1,6 +1,7 @@
 // Clips: the team's clips, an upload form (several files at once) with progress, deletion, and jobs on
 // all the clips at once.
-import { api, authHeaders, badge, clipJobLinks, deleteButton, el, fmt, rows, shell, showError, when, ApiError } from "/web/app.js";
+import { api, authHeaders, badge, clipJobLinks, deleteButton, el, fmt, fullList, rows, shell, showError, when, ApiError,
+  LIST_LIMIT } from "/web/app.js";
 
 // One file's upload, its progress reported as it goes (XMLHttpRequest: fetch() reports no upload progress):
 // the new clip, or an ApiError with the server's words.
@@ -90,10 +91,10 @@ function clipTable(clips, onDeleted) {
 shell("clips", async (main) => {
   const list = el("div", { class: "panel" }, el("h2", {}, "Clips"), el("div", { class: "empty" }, "Loading…"));
   const refresh = async () => {
-    const clips = rows(await api("/v1/clips"));
+    const clips = rows(await api(`/v1/clips?limit=${LIST_LIMIT}`));
     list.replaceChildren(el("div", { class: "controls", style: "padding-top:0" }, el("h2", { style: "margin:0" }, "Clips"),
       el("span", { style: "flex:1" }), clips.length ? clipJobLinks(clips.map((c) => c.id), true) : ""),
-    clipTable(clips, refresh));
+    fullList(clips, "clips"), clipTable(clips, refresh));
   };
   main.replaceChildren(el("h1", {}, "Clips"), uploadForm(() => refresh().catch((e) => showError(list, e))), list);
   await refresh();

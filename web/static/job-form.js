@@ -4,7 +4,7 @@
 // (`jobs.html?kind=track&clip_id=3`, or `jobs.html?from=J`: job J's kind and parameters, to run it again).
 // A kind that works on one clip takes several: one job each, with the same parameters (POST /v1/jobs/batch).
 // A train job's labels are chosen per clip among that clip's pseudo-label jobs.
-import { api, el, rows, showError, teamModels, when } from "/web/app.js";
+import { api, el, rows, showError, teamModels, when, LIST_LIMIT } from "/web/app.js";
 
 // Parameters that take the id of one of the team's rows, and which list they come from.
 const PICKS = { clip_id: "clips", clip_ids: "clips", run_id: "runs", run_ids: "runs", model_version_id: "models",
@@ -20,7 +20,8 @@ function unwrap(spec) {
 }
 
 async function choices() {
-  const [clips, runs, models, labels] = await Promise.all([api("/v1/clips"), api("/v1/runs"), teamModels(),
+  const [clips, runs, models, labels] = await Promise.all([api(`/v1/clips?limit=${LIST_LIMIT}`),
+    api(`/v1/runs?limit=${LIST_LIMIT}`), teamModels(),
     api("/v1/jobs?kind=pseudolabel&state=succeeded&limit=1000")]);
   const labelJobs = new Map();
   for (const j of rows(labels)) {

@@ -1,6 +1,6 @@
 // Runs: the team's tracking runs with their headline metrics, narrowed to a clip or a model
 // (`runs.html?model=N&clip=C`), the listed runs scored together or their tracks in one zip, and deletion.
-import { api, deleteButton, download, el, param, rows, shell, showError, teamModels, when } from "/web/app.js";
+import { api, deleteButton, download, el, fullList, param, rows, shell, showError, teamModels, when, LIST_LIMIT } from "/web/app.js";
 import { collectTables } from "/web/metrics.js";
 
 const headline = (run) => {
@@ -35,28 +35,29 @@ function filter(label, name, choices) {
 }
 
 shell("runs", async (main) => {
-  const [clips, models] = await Promise.all([api("/v1/clips"), teamModels()]);
+  const [clips, models] = await Promise.all([api(`/v1/clips?limit=${LIST_LIMIT}`), teamModels()]);
   const filters = [filter("Clip", "clip", rows(clips).map((c) => [c.id, `${c.id} · ${c.name}`])),
     filter("Model", "model", models.map((m) => [m.id, `${m.id} · ${m.name}`]))];
   const list = el("div", {}, el("div", { class: "empty" }, "Loading…"));
   const message = el("div");
   let shown = [];
+  let query = new URLSearchParams();
   const exports = FORMATS.map((f) => el("button", { class: "secondary", disabled: true, onclick: () =>
-    download(`/v1/runs/export?format=${f}&${shown.map((r) => `run_id=${r.id}`).join("&")}`, `runs-${f}.zip`)
+    download(`/v1/runs/export?format=${f}&${query}`, `runs-${f}.zip`)
       .catch((e) => showError(message, e)) }, `Tracks (${f.toUpperCase()} zip)`));
   const evaluate = el("a", { class: "button secondary" }, "Evaluate together…");
   const show = async () => {
-    const query = new URLSearchParams();
+    query = new URLSearchParams();
     const [clip, model] = filters.map((f) => f.value);
     if (clip) query.set("clip_id", clip);
     if (model) query.set("model_version_id", model);
     const here = new URLSearchParams(Object.entries({ clip, model }).filter(([, v]) => v)).toString();
     history.replaceState(null, "", here ? `?${here}` : location.pathname);
-    shown = rows(await api(`/v1/runs?${query}`));
+    shown = rows(await api(`/v1/runs?limit=${LIST_LIMIT}&${query}`));
     exports.forEach((b) => { b.disabled = !shown.length; });
     evaluate.href = `/web/jobs.html?kind=evaluate&run_ids=${shown.map((r) => r.id).join(",")}`;
     evaluate.style.display = shown.length ? "" : "none";
-    list.replaceChildren(runTable(shown, show, Boolean(here)));
+    list.replaceChildren(fullList(shown, "runs"), runTable(shown, show, Boolean(here)));
   };
   filters.forEach((f) => f.addEventListener("change", () => show().catch((e) => showError(list, e))));
   main.replaceChildren(el("h1", {}, "Runs"), el("div", { class: "panel" },

@@ -14,7 +14,7 @@ KIND = "evaluate"
 
 class Params(BaseModel):
     run_id: int | None = Field(None, description="the run to score")
-    run_ids: list[int] | None = Field(None, min_length=1, max_length=500,
+    run_ids: list[int] | None = Field(None, min_length=1, max_length=1000,
                                       description="several runs scored together (a model over many clips): each "
                                                   "run's own figures, and the combined ones in the job's result")
     protocol: Literal["kitti", "mot"] = "kitti"

@@ -10,28 +10,33 @@ import zipfile
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
-from sqlalchemy import select
+from sqlalchemy import Select, select
 
 from server.api.deps import IN_USE, SessionDep, TeamDep, owned, refuse_while_used
 from server.api.schemas_runs import RunOut, TrackBoxOut
-from server.db.models import Clip, TrackBox, TrackRun
+from server.db.models import Clip, Team, TrackBox, TrackRun
 
 router = APIRouter(prefix="/v1/runs", tags=["runs"])
 MEDIA = {"mot": "text/plain", "kitti": "text/plain", "json": "application/json"}
 EXTENSION = {"mot": "txt", "kitti": "txt", "json": "json"}
 TrackFormat = Literal["mot", "kitti", "json"]
-MAX_EXPORTED_RUNS = 200
+MAX_LISTED_RUNS = 1000  # a page lists, and a zip holds, at most this many
 
 
-@router.get("", response_model=list[RunOut])
-def list_runs(session: SessionDep, team: TeamDep, clip_id: int | None = None, model_version_id: int | None = None,
-              limit: Annotated[int, Query(ge=1, le=500)] = 100, offset: Annotated[int, Query(ge=0)] = 0) -> list[TrackRun]:
+def _team_runs(team: Team, clip_id: int | None, model_version_id: int | None) -> Select:
     query = select(TrackRun).where(TrackRun.team_id == team.id)
     if clip_id is not None:
         query = query.where(TrackRun.clip_id == clip_id)
     if model_version_id is not None:
         query = query.where(TrackRun.model_version_id == model_version_id)
-    return list(session.scalars(query.order_by(TrackRun.id.desc()).limit(limit).offset(offset)))
+    return query.order_by(TrackRun.id.desc())
+
+
+@router.get("", response_model=list[RunOut])
+def list_runs(session: SessionDep, team: TeamDep, clip_id: int | None = None, model_version_id: int | None = None,
+              limit: Annotated[int, Query(ge=1, le=MAX_LISTED_RUNS)] = 100,
+              offset: Annotated[int, Query(ge=0)] = 0) -> list[TrackRun]:
+    return list(session.scalars(_team_runs(team, clip_id, model_version_id).limit(limit).offset(offset)))
 
 
 def _track_file(session: SessionDep, run_id: int, format: TrackFormat, frame_from: int | None = None,
@@ -45,11 +50,20 @@ def _track_file(session: SessionDep, run_id: int, format: TrackFormat, frame_fro
 
 @router.get("/export", response_class=Response, responses={200: {"content": {"application/zip": {}}}})
 def export_runs(session: SessionDep, team: TeamDep,
-                run_id: Annotated[list[int], Query(min_length=1, max_length=MAX_EXPORTED_RUNS)],
+                run_id: Annotated[list[int] | None, Query(max_length=MAX_LISTED_RUNS)] = None,
+                clip_id: int | None = None, model_version_id: int | None = None,
                 format: TrackFormat = "mot") -> Response:
-    """Several runs' tracks in one zip (every clip tracked with a model, downloaded at once): a file per run,
-    named by its id and its clip, and `runs.json`, which says which run, clip and model each file is."""
-    runs = [owned(session, TrackRun, i, team) for i in dict.fromkeys(run_id)]
+    """Several runs' tracks in one zip (every clip tracked with a model, downloaded at once): the runs named
+    (`run_id`, repeated), or else those the list's filters give; a file per run, named by its id and its
+    clip, and `runs.json`, which says which run, clip and model each file is."""
+    if run_id:
+        runs = [owned(session, TrackRun, i, team) for i in dict.fromkeys(run_id)]
+    else:
+        runs = list(session.scalars(_team_runs(team, clip_id, model_version_id).limit(MAX_LISTED_RUNS + 1)))
+        if len(runs) > MAX_LISTED_RUNS:
+            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                                {"error": f"more than {MAX_LISTED_RUNS} runs match: narrow them by clip_id or "
+                                          "model_version_id, or name them with run_id", "field": "run_id"})
     clips = {c.id: c.name for c in session.scalars(select(Clip).where(Clip.id.in_({r.clip_id for r in runs})))}
     out, manifest = io.BytesIO(), []
     with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:
