@@ -530,6 +530,29 @@ def test_clip_page_draws_a_runs_boxes(browser: object, service: Service, clip: d
     keep(page, "clip-run")
 
 
+def test_job_page_tables_runs_scored_together(browser: object, service: Service, clip: dict) -> None:
+    from server.db.models import Clip, Job
+    from server.db.session import session_scope
+
+    figures = {"HOTA": 0.7, "DetA": 0.7, "AssA": 0.7, "MOTA": 0.8, "IDF1": 0.75, "IDSW": 3, "depth_abs_rel": 0.08,
+               "depth_delta1": 0.9, "depth_count": 40}
+    with session_scope() as session:  # the result an evaluate job with run_ids stores
+        job = Job(team_id=session.get(Clip, clip["id"]).team_id, kind="evaluate", state="succeeded", params={"run_ids": [7, 8]},
+                  result={"run_ids": [7, 8], **figures, "MOTA": 0.85, "combined": {"tracking": {}, "depth": {}},
+                          "runs": {"7": figures, "8": {**figures, "MOTA": 0.9}}})
+        session.add(job)
+        session.flush()
+        job_id = job.id
+    page = open_page(browser, service)
+    page.goto(f"/web/job.html?id={job_id}")
+    table = page.get_by_test_id("metrics-table")
+    table.wait_for()
+    rows = [r.inner_text().split("\t")[:5] for r in table.locator("tbody tr").all()]
+    assert rows == [["run 7", "70.00", "70.00", "70.00", "80.00"], ["run 8", "70.00", "70.00", "70.00", "90.00"],
+                    ["COMBINED", "70.00", "70.00", "70.00", "85.00"]]
+    keep(page, "job-scored-together")
+
+
 def test_failed_job_shows_its_error(browser: object, service: Service) -> None:
     images = io.BytesIO()
     with zipfile.ZipFile(images, "w") as archive:

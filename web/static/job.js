@@ -1,6 +1,17 @@
-// One job: live progress over server-sent events, the stages it went through, its error, result and cancel.
+// One job: live progress over server-sent events, the stages it went through, its error, result (runs scored
+// together as a table) and cancel.
 import { api, badge, el, param, progressBar, shell, streamEvents, when } from "/web/app.js";
 import { FINAL, cancelButton } from "/web/job-actions.js";
+import { metricsPanels } from "/web/metrics.js";
+
+// Runs scored together (an evaluate job's run_ids): a table of each run's headline figures and the combined
+// ones, with its chart, as the run page shows one run's.
+function scoredTogether(result) {
+  if (!result?.runs) return [];
+  const { run_ids: _ids, combined: _combined, runs, ...headline } = result;
+  return metricsPanels({ "Runs scored together": {
+    ...Object.fromEntries(Object.entries(runs).map(([id, figures]) => [`run ${id}`, figures])), COMBINED: headline } });
+}
 
 function resultLinks(result) {
   const links = [];
@@ -50,6 +61,7 @@ shell("jobs", async (main) => {
           el("a", { class: "button secondary", href: `/web/jobs.html?from=${job.id}` }, "Run again…")),
         progressBar(job.progress, job.state),
         job.error ? el("div", { style: "margin-top:14px" }, el("div", { class: "error", "data-testid": "job-error" }, job.error)) : null),
+      ...scoredTogether(job.result),
       el("div", { class: "row" },
         el("div", { class: "panel grow" }, el("h2", {}, "Stages"), stageList(job)),
         el("div", { class: "panel", style: "width:380px" }, el("h2", {}, "Details"),
@@ -62,7 +74,7 @@ shell("jobs", async (main) => {
             el("dt", {}, "Finished"), el("dd", {}, when(job.finished_at))),
           el("h2", { style: "margin-top:14px" }, "Parameters"), el("pre", { class: "mono" }, JSON.stringify(job.params, null, 2)),
           job.result ? [el("h2", {}, "Result"), links.length ? el("div", { class: "controls" }, links) : null,
-            el("pre", { class: "mono", "data-testid": "job-result" }, JSON.stringify(job.result, null, 2))] : null)));
+            el("pre", { class: "mono", "data-testid": "job-result" }, JSON.stringify(job.result, null, 2))] : null))));
   };
   main.replaceChildren(view);
   const job = await api(`/v1/jobs/${id}`);
