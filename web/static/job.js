@@ -74,7 +74,7 @@ shell("jobs", async (main) => {
             el("dt", {}, "Finished"), el("dd", {}, when(job.finished_at))),
           el("h2", { style: "margin-top:14px" }, "Parameters"), el("pre", { class: "mono" }, JSON.stringify(job.params, null, 2)),
           job.result ? [el("h2", {}, "Result"), links.length ? el("div", { class: "controls" }, links) : null,
-            el("pre", { class: "mono", "data-testid": "job-result" }, JSON.stringify(job.result, null, 2))] : null))));
+            el("pre", { class: "mono", "data-testid": "job-result" }, JSON.stringify(job.result, null, 2))] : null)));
   };
   main.replaceChildren(view);
   const job = await api(`/v1/jobs/${id}`);
