@@ -27,6 +27,11 @@ OWNED_PARAMS = {"clip_id": Clip, "clip_ids": Clip, "model_version_id": ModelVers
                 "run_id": TrackRun, "run_ids": TrackRun, "pseudolabel_job_ids": Job}
 
 
+# The OpenAPI entries of a submission's refusals beside the 422 of bad params.
+SUBMIT_ERRORS = {404: {"description": "a clip, model, run or job the params name is not the team's"},
+                 503: {"description": "the job queue is unreachable; the jobs it could not take are failed and named"}}
+
+
 def _kinds() -> dict:
     from worker.jobs import registry
 
@@ -81,14 +86,14 @@ def _queue(session: SessionDep, team: Team, kind: str, stored: list[dict]) -> li
     return jobs
 
 
-@router.post("", status_code=status.HTTP_201_CREATED, response_model=JobOut)
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=JobOut, responses=SUBMIT_ERRORS)
 def create_job(body: JobIn, session: SessionDep, team: TeamDep) -> Job:
     stored = _validated(_kinds(), body.kind, body.params)
     _check_owned_params(session, team, stored)
     return _queue(session, team, body.kind, [stored])[0]
 
 
-@router.post("/batch", status_code=status.HTTP_201_CREATED, response_model=list[JobOut])
+@router.post("/batch", status_code=status.HTTP_201_CREATED, response_model=list[JobOut], responses=SUBMIT_ERRORS)
 def create_jobs(body: JobBatchIn, session: SessionDep, team: TeamDep) -> list[Job]:
     """One job per clip with the same params (track every clip with a model, label them all): all are
     validated before any is created, so a bad clip or param submits none."""
