@@ -83,12 +83,13 @@ def _upload(client: TestClient, headers: dict, path: Path) -> dict:
 
 def _upload_watch_and_read(client: TestClient, headers: dict, tiny_video: Callable, tiny_kitti: Callable,
                            zip_dir: Callable, wait_job: Callable, tmp_path: Path) -> None:
-    """Upload a generated video and a KITTI sequence, probe both, watch the first job's progress stream."""
+    """Upload a generated video and a KITTI sequence, probe both (one job per clip, in one request), watch
+    the first job's progress stream."""
     video = _upload(client, headers, tiny_video(tmp_path / "v.mp4", frames=5))
     sequence = _upload(client, headers, zip_dir(tiny_kitti(tmp_path / "k", frames=4), tmp_path / "k.zip"))
     assert sequence["num_annotations"] == 4 and sequence["has_poses"]
-    jobs = [client.post("/v1/jobs", headers=headers, json={
-        "kind": "probe", "params": {"clip_id": clip["id"], "frame_delay_s": 0.25}}).json() for clip in (video, sequence)]
+    jobs = client.post("/v1/jobs/batch", headers=headers, json={
+        "kind": "probe", "params": {"frame_delay_s": 0.25}, "clip_ids": [video["id"], sequence["id"]]}).json()
     with client.stream("GET", f"/v1/jobs/{jobs[0]['id']}/events", headers=headers,
                        params={"interval_s": 0.05}) as stream:
         events = [json.loads(line[6:]) for line in stream.iter_lines() if line.startswith("data: ")]
