@@ -80,6 +80,10 @@ class JobBatchIn(JobIn):
                                 description="one job per clip, each with these params and its clip_id")
 
 
+class JobCancelIn(BaseModel):
+    job_ids: list[int] = Field(min_length=1, max_length=1000, description="jobs to cancel; finished ones stay as they are")
+
+
 class JobStageOut(BaseModel):
     stage: str
     at: datetime

@@ -78,6 +78,21 @@ def test_one_job_per_clip(api_client: TestClient, auth_headers: dict, make_team:
     assert len(api_client.get("/v1/jobs", headers=auth_headers).json()) == 2  # a refused batch submits none
 
 
+def test_several_jobs_cancel_at_once(api_client: TestClient, auth_headers: dict, make_team: Callable,
+                                     tiny_video: Callable, run_job: Callable, wait_job: Callable, tmp_path: Path) -> None:
+    clip = _clip(api_client, auth_headers, tiny_video(tmp_path / "v.mp4", frames=4))
+    done = run_job(api_client, auth_headers, "probe", {"clip_id": clip})
+    slow = [api_client.post("/v1/jobs", headers=auth_headers, json={
+        "kind": "probe", "params": {"clip_id": clip, "frame_delay_s": 2.0}}).json()["id"] for _ in range(2)]
+    other = {"Authorization": f"Bearer {make_team('other')}"}
+    refused = api_client.post("/v1/jobs/cancel", headers=other, json={"job_ids": slow})
+    assert refused.status_code == 404
+    assert {api_client.get(f"/v1/jobs/{i}", headers=auth_headers).json()["state"] for i in slow} <= {"queued", "running"}
+    cancelled = api_client.post("/v1/jobs/cancel", headers=auth_headers, json={"job_ids": [done["id"], *slow]})
+    assert [j["state"] for j in cancelled.json()] == ["succeeded", "cancelled", "cancelled"]  # a finished job stays
+    assert [wait_job(api_client, auth_headers, i)["state"] for i in slow] == ["cancelled", "cancelled"]
+
+
 def test_train_jobs_label_choice_is_checked_at_submission(api_client: TestClient, auth_headers: dict,
                                                           make_team: Callable, tiny_video: Callable,
                                                           run_job: Callable, tmp_path: Path) -> None:

@@ -283,6 +283,13 @@ def test_jobs_page_cancels_a_running_job(browser: object, service: Service, clip
         row.get_by_test_id(f"cancel-{job_id}").click()
         row.locator(".badge.cancelled").wait_for()
         assert client.get(f"/v1/jobs/{job_id}").json()["state"] == "cancelled"
+        more = [client.post("/v1/jobs", json={"kind": "probe", "params": {"clip_id": clip["id"], "frame_delay_s": 5}}).json()["id"]
+                for _ in range(2)]
+        page.reload()
+        page.get_by_role("button", name="Cancel 2 unfinished").click()  # every unfinished job listed, at once
+        for other_id in more:
+            page.locator(f"tr[data-job='{other_id}'] .badge.cancelled").wait_for()
+        assert {client.get(f"/v1/jobs/{i}").json()["state"] for i in more} == {"cancelled"}
     from server.db.models import Clip, Job
     from server.db.session import session_scope
 

@@ -1,5 +1,5 @@
 // Jobs: a new job (pseudo-label, train, track, evaluate; one per clip for several clips), every job of the
-// team with its live progress (narrowed to a kind or a state); cancel the unfinished ones.
+// team with its live progress (narrowed to a kind or a state); cancel the unfinished ones, one or all listed.
 import { api, badge, el, progressBar, rows, shell, showError, when } from "/web/app.js";
 import { newJobPanel } from "/web/job-form.js";
 import { FINAL, cancelButton } from "/web/job-actions.js";
@@ -33,18 +33,28 @@ shell("jobs", async (main) => {
   const kind = el("select", { "aria-label": "Kind" }, ["", ...kinds].map((k) => el("option", { value: k }, k || "all kinds")));
   const list = el("div", {}, el("div", { class: "empty" }, "Loading…"));
   let timer = null;
+  let unfinished = [];
+  const cancelAll = el("button", { class: "danger", style: "display:none", onclick: async () => {
+    if (!confirm(`Cancel the ${unfinished.length} unfinished jobs listed?`)) return;
+    try { await api("/v1/jobs/cancel", { method: "POST", body: { job_ids: unfinished.map((j) => j.id) } }); }
+    catch (error) { alert(`The jobs were not cancelled: ${error.message}`); }
+    await refresh();
+  } });
   const refresh = async () => {
     clearTimeout(timer);
     try {
       const query = new URLSearchParams(Object.entries({ state: state.value, kind: kind.value }).filter(([, v]) => v));
       const jobs = rows(await api(`/v1/jobs?${query}`));
       list.replaceChildren(jobTable(jobs, refresh));
-      if (jobs.some((j) => !FINAL.has(j.state))) timer = setTimeout(refresh, POLL_MS);
+      unfinished = jobs.filter((j) => !FINAL.has(j.state));
+      cancelAll.textContent = `Cancel ${unfinished.length} unfinished`;
+      cancelAll.style.display = unfinished.length > 1 ? "" : "none";
+      if (unfinished.length) timer = setTimeout(refresh, POLL_MS);
     } catch (error) { showError(list, error); }
   };
   [state, kind].forEach((f) => f.addEventListener("change", refresh));
   main.replaceChildren(el("h1", {}, "Jobs"), await newJobPanel(new URLSearchParams(location.search), refresh),
     el("div", { class: "panel" }, el("div", { class: "controls", style: "padding-top:0" }, el("h2", { style: "margin:0" },
-      "All jobs"), el("span", { style: "flex:1" }), kind, state), list));
+      "All jobs"), el("span", { style: "flex:1" }), cancelAll, kind, state), list));
   await refresh();
 });

@@ -15,7 +15,7 @@ from pydantic import ValidationError
 from sqlalchemy import select
 
 from server.api.deps import SessionDep, TeamDep, owned
-from server.api.schemas import JobBatchIn, JobIn, JobKindOut, JobOut
+from server.api.schemas import JobBatchIn, JobCancelIn, JobIn, JobKindOut, JobOut
 from server.db.models import JOB_FINAL_STATES, JOB_STATES, Clip, Job, ModelVersion, Team, TrackRun, utcnow
 from server.db.session import new_session
 
@@ -136,15 +136,28 @@ def get_job(job_id: int, session: SessionDep, team: TeamDep) -> Job:
     return owned(session, Job, job_id, team)
 
 
+def _cancel(session: SessionDep, team: Team, job_ids: list[int]) -> list[Job]:
+    """Cancel the queued or running ones (a running one stops at its next progress report); final jobs stay.
+    Each row is locked first, so a job that ends meanwhile keeps its own final state."""
+    jobs = [owned(session, Job, i, team) for i in dict.fromkeys(job_ids)]
+    for job in jobs:
+        session.refresh(job, with_for_update=True)
+        if job.state not in JOB_FINAL_STATES:
+            job.state, job.stage, job.finished_at = "cancelled", "cancelled", utcnow()
+    session.commit()
+    return jobs
+
+
 @router.delete("/{job_id}", response_model=JobOut)
 def cancel_job(job_id: int, session: SessionDep, team: TeamDep) -> Job:
-    """Cancel a queued or running job (a running one stops at its next progress report); final jobs stay."""
-    job = owned(session, Job, job_id, team)
-    session.refresh(job, with_for_update=True)
-    if job.state not in JOB_FINAL_STATES:
-        job.state, job.stage, job.finished_at = "cancelled", "cancelled", utcnow()
-        session.commit()
-    return job
+    return _cancel(session, team, [job_id])[0]
+
+
+@router.post("/cancel", response_model=list[JobOut])
+def cancel_jobs(body: JobCancelIn, session: SessionDep, team: TeamDep) -> list[Job]:
+    """Cancel several jobs at once (a batch submitted with the wrong model); all are the team's or none is
+    cancelled (404)."""
+    return _cancel(session, team, body.job_ids)
 
 
 def _snapshot(job_id: int) -> dict | None:
