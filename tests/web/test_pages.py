@@ -524,6 +524,8 @@ def test_clip_page_draws_a_runs_boxes(browser: object, service: Service, clip: d
     page = open_page(browser, service)
     page.goto(f"/web/clip.html?id={clip['id']}&run={run['id']}")
     assert page.get_by_test_id("box-source").input_value() == str(run["id"])
+    listed = page.get_by_test_id("clip-runs").locator("li", has_text=f"Run {run['id']}")
+    assert "HOTA 71.0 · MOTA 80.0 · IDF1 77.0" in listed.inner_text()  # the clip's runs with their headline figures
     x1, y1, _x2, y2 = OBJECTS[0][2]
     color = track_colors(np.array([run["track_id"]]))[0].tolist()
     wait_for_pixel(page, x1, (y1 + y2) // 2, color)

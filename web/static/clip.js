@@ -2,6 +2,7 @@
 // them, and a per-track timeline (one row per track, a bar where it is present).
 import { api, badge, clipJobLinks, download, el, fmt, param, rows, shell, showError, when } from "/web/app.js";
 import { css, trackColor } from "/web/colors.js";
+import { headline } from "/web/metrics.js";
 
 const PREFETCH = 6;
 
@@ -219,8 +220,11 @@ shell("clips", async (main) => {
         clipJobLinks([clip.id], false),
         el("h2", { style: "margin-top:16px" }, "3D"), viewerButtons,
         el("h2", { style: "margin-top:16px" }, "Runs"),
-        runs.length ? el("ul", {}, runs.map((r) => el("li", {}, el("a", { href: `/web/run.html?id=${r.id}` }, `Run ${r.id}`),
-          " ", el("span", { class: "muted" }, when(r.created_at))))) : el("div", { class: "muted" }, "No runs yet."))));
+        runs.length ? el("ul", { "data-testid": "clip-runs" }, runs.map((r) => {
+          const [hota, mota, idf1] = headline(r);
+          return el("li", {}, el("a", { href: `/web/run.html?id=${r.id}` }, `Run ${r.id}`), " ",
+            el("span", { class: "muted" }, `${when(r.created_at)}${hota === "—" ? "" : ` · HOTA ${hota} · MOTA ${mota} · IDF1 ${idf1}`}`));
+        })) : el("div", { class: "muted" }, "No runs yet."))));
   await useSource();
   await player.seek(0);
 });

@@ -18,6 +18,13 @@ export function collectTables(metrics, path = []) {
   return Object.entries(metrics).flatMap(([k, v]) => collectTables(v, [...path, k]));
 }
 
+// A run's HOTA, MOTA and IDF1 in percent (its first table's combined row), "—" before it is evaluated.
+export const headline = (run) => {
+  const table = collectTables(run.metrics ?? {})[0];
+  const combined = table && (table.rows.COMBINED ?? Object.values(table.rows)[0]);
+  return ["HOTA", "MOTA", "IDF1"].map((c) => (combined?.[c] == null ? "—" : (100 * combined[c]).toFixed(1)));
+};
+
 const show = (col, v) => (v == null ? "—" : PERCENT.has(col) ? (100 * v).toFixed(2) :
   Number.isInteger(v) ? String(v) : v.toFixed(3));
 

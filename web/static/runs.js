@@ -1,13 +1,7 @@
 // Runs: the team's tracking runs with their headline metrics, narrowed to a clip or a model
 // (`runs.html?model=N&clip=C`), the listed runs scored together or their tracks in one zip, and deletion.
 import { api, deleteButton, download, el, fullList, param, rows, shell, showError, teamModels, when, LIST_LIMIT } from "/web/app.js";
-import { collectTables } from "/web/metrics.js";
-
-const headline = (run) => {
-  const table = collectTables(run.metrics ?? {})[0];
-  const combined = table && (table.rows.COMBINED ?? Object.values(table.rows)[0]);
-  return ["HOTA", "MOTA", "IDF1"].map((c) => (combined?.[c] == null ? "—" : (100 * combined[c]).toFixed(1)));
-};
+import { headline } from "/web/metrics.js";
 
 function runTable(runs, onDeleted, narrowed) {
   if (!runs.length) {
