@@ -47,10 +47,10 @@ export async function api(path, { method = "GET", body, raw = false } = {}) {
   return res.status === 204 ? null : res.json();
 }
 
-// The most rows a page asks a list endpoint for (the API's own cap): a page that gets this many says so.
+// The most rows a page asks a list endpoint for (the API's own cap): a page that gets `limit` rows says so.
 export const LIST_LIMIT = 1000;
-export const fullList = (items, what) => (items.length >= LIST_LIMIT
-  ? el("div", { class: "notice", "data-testid": "list-full" }, `The latest ${LIST_LIMIT} ${what} are shown.`) : "");
+export const fullList = (items, what, limit = LIST_LIMIT) => (items.length >= limit
+  ? el("div", { class: "notice", "data-testid": "list-full" }, `The latest ${limit} ${what} are shown.`) : "");
 
 // List endpoints may answer a bare list or a page object; the pages only need the rows.
 export const rows = (resp) => (Array.isArray(resp) ? resp : resp?.items ?? resp?.results ?? []);

@@ -1,10 +1,12 @@
 // Jobs: a new job (pseudo-label, train, track, evaluate; one per clip for several clips), every job of the
 // team with its live progress (narrowed to a kind or a state); cancel the unfinished ones, one or all listed.
-import { api, badge, el, progressBar, rows, shell, showError, when } from "/web/app.js";
+import { api, badge, el, fullList, progressBar, rows, shell, showError, when } from "/web/app.js";
 import { newJobPanel } from "/web/job-form.js";
 import { FINAL, cancelButton } from "/web/job-actions.js";
 
+// The list is polled while a job runs, so it asks for fewer rows than the other pages.
 const POLL_MS = 1500;
+const JOB_LIMIT = 200;
 
 // The clips a job works on: its one clip, or a train job's list.
 const clipsOf = (job) => (job.clip_id != null ? [job.clip_id] : job.params?.clip_ids ?? []);
@@ -44,8 +46,8 @@ shell("jobs", async (main) => {
     clearTimeout(timer);
     try {
       const query = new URLSearchParams(Object.entries({ state: state.value, kind: kind.value }).filter(([, v]) => v));
-      const jobs = rows(await api(`/v1/jobs?${query}`));
-      list.replaceChildren(jobTable(jobs, refresh));
+      const jobs = rows(await api(`/v1/jobs?limit=${JOB_LIMIT}&${query}`));
+      list.replaceChildren(fullList(jobs, "jobs", JOB_LIMIT), jobTable(jobs, refresh));
       unfinished = jobs.filter((j) => !FINAL.has(j.state));
       cancelAll.textContent = `Cancel ${unfinished.length} unfinished`;
       cancelAll.style.display = unfinished.length > 1 ? "" : "none";
