@@ -95,6 +95,7 @@ class DepthPairs(NamedTuple):
 
 def depth_pairs(labels: list[KittiObject], states: list[TrackState], poses: np.ndarray | None = None,
                 moving_threshold: float = 1.0) -> DepthPairs:
+    """The pairs of one clip, apart from their metrics, so that several clips' can be pooled."""
     boxes, centers = centred_states(states)
     pairs = match_to_truth(labels, boxes)
     moving = moving_objects(labels, poses, moving_threshold) if poses is not None else set()

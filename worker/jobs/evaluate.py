@@ -3,11 +3,15 @@ and the depth of 3D centres for static and moving objects); the figures go to Tr
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pydantic import BaseModel, Field, model_validator
 
 from worker.jobs.base import JobContext, JobFailed, load_clip
+
+if TYPE_CHECKING:
+    from model.metrics.protocols import SequenceFiles
+    from model.metrics.track_depth import DepthPairs
 
 KIND = "evaluate"
 
@@ -38,7 +42,8 @@ def mot_ground_truth(labels) -> str:
                    f"{o.bbox[3] - o.bbox[1]},1,-1,-1,-1\n" for o in labels if o.track_id >= 0 and o.type != "DontCare")
 
 
-def _sequence(ctx: JobContext, params: Params, run_id: int, name: str, clips: dict) -> tuple:
+def _sequence(ctx: JobContext, params: Params, run_id: int, name: str,
+              clips: dict) -> tuple[SequenceFiles, DepthPairs]:
     """One run as a sequence of the evaluation (its results and its clip's ground truth written under
     `name`), and its depth pairs; each clip is materialised once, however many runs it has."""
     from model.metrics.protocols import SequenceFiles
