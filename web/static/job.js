@@ -8,9 +8,9 @@ import { metricsPanels } from "/web/metrics.js";
 // ones, with its chart, as the run page shows one run's.
 function scoredTogether(result) {
   if (!result?.runs) return [];
-  const { run_ids: _ids, combined: _combined, runs, ...headline } = result;
+  const { run_ids: _ids, combined: _combined, runs, ...combinedRow } = result;
   return metricsPanels({ "Runs scored together": {
-    ...Object.fromEntries(Object.entries(runs).map(([id, figures]) => [`run ${id}`, figures])), COMBINED: headline } });
+    ...Object.fromEntries(Object.entries(runs).map(([id, figures]) => [`run ${id}`, figures])), COMBINED: combinedRow } });
 }
 
 function resultLinks(result) {

@@ -13,6 +13,7 @@ from fastapi.responses import StreamingResponse
 from kombu.exceptions import OperationalError as BrokerError
 from pydantic import ValidationError
 from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 from server.api.deps import SessionDep, TeamDep, owned
 from server.api.schemas import JobBatchIn, JobCancelIn, JobIn, JobKindOut, JobOut
@@ -38,7 +39,7 @@ def _kinds() -> dict:
     return registry()
 
 
-def _check_owned_params(session: SessionDep, team: Team, params: dict) -> None:
+def _check_owned_params(session: Session, team: Team, params: dict) -> None:
     for key, model in OWNED_PARAMS.items():
         values = params.get(key)
         for value in values if isinstance(values, list) else [values]:
@@ -64,7 +65,7 @@ def _validated(kinds: dict, kind: str, params: dict) -> dict:
             for e in error.errors(include_url=False)]) from None
 
 
-def _queue(session: SessionDep, team: Team, kind: str, stored: list[dict]) -> list[Job]:
+def _queue(session: Session, team: Team, kind: str, stored: list[dict]) -> list[Job]:
     """Commit the jobs together, then hand each to the runner; if the queue is unreachable, the jobs not
     yet handed over are failed with that reason (none stays queued forever) and the reply is a 503."""
     from worker.dispatch import submit
@@ -136,7 +137,7 @@ def get_job(job_id: int, session: SessionDep, team: TeamDep) -> Job:
     return owned(session, Job, job_id, team)
 
 
-def _cancel(session: SessionDep, team: Team, job_ids: list[int]) -> list[Job]:
+def _cancel(session: Session, team: Team, job_ids: list[int]) -> list[Job]:
     """Cancel the queued or running ones (a running one stops at its next progress report); final jobs stay.
     Each row is locked first, so a job that ends meanwhile keeps its own final state."""
     jobs = [owned(session, Job, i, team) for i in dict.fromkeys(job_ids)]

@@ -11,6 +11,7 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
 from sqlalchemy import Select, select
+from sqlalchemy.orm import Session
 
 from server.api.deps import IN_USE, SessionDep, TeamDep, owned, refuse_while_used
 from server.api.schemas_runs import RunOut, TrackBoxOut
@@ -39,7 +40,7 @@ def list_runs(session: SessionDep, team: TeamDep, clip_id: int | None = None, mo
     return list(session.scalars(_team_runs(team, clip_id, model_version_id).limit(limit).offset(offset)))
 
 
-def _track_file(session: SessionDep, run_id: int, format: TrackFormat, frame_from: int | None = None,
+def _track_file(session: Session, run_id: int, format: TrackFormat, frame_from: int | None = None,
                 frame_to: int | None = None) -> str:
     from model.track.io import format_tracks
     from worker.jobs.track import run_states
