@@ -158,15 +158,15 @@ async function submitJobs(kind, params, message, onSubmitted) {
   await onSubmitted();
 }
 
-// The panel: a kind, its parameters, and Submit, which opens the new job's page (or, for several clips,
-// lists the new jobs and calls `onSubmitted`).
-export async function newJobPanel(query, onSubmitted) {
-  const [kinds, picks, earlier] = await Promise.all([api("/v1/jobs/kinds"), choices(),
+// The panel: a kind (of `kinds`, GET /v1/jobs/kinds), its parameters, and Submit, which opens the new job's
+// page (or, for several clips, lists the new jobs and calls `onSubmitted`).
+export async function newJobPanel(query, kinds, onSubmitted) {
+  const [picks, earlier] = await Promise.all([choices(),
     query.get("from") ? api(`/v1/jobs/${query.get("from")}`) : null]);
   const preset = earlier ? new Map(Object.entries(earlier.params)) : query;
   const wanted = earlier ? earlier.kind : query.get("kind");
   const kind = el("select", { "aria-label": "Job kind", "data-testid": "job-kind" },
-    kinds.sort((a, b) => rank(a.kind) - rank(b.kind)).map((k) => option(k.kind, k.kind, k.kind === wanted)));
+    [...kinds].sort((a, b) => rank(a.kind) - rank(b.kind)).map((k) => option(k.kind, k.kind, k.kind === wanted)));
   const params = el("div");
   const message = el("div");
   let read = () => ({});

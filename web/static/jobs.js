@@ -31,8 +31,9 @@ function jobTable(jobs, refresh) {
 shell("jobs", async (main) => {
   const state = el("select", { "aria-label": "State" },
     ["", "queued", "running", "succeeded", "failed", "cancelled"].map((s) => el("option", { value: s }, s || "all states")));
-  const kinds = (await api("/v1/jobs/kinds")).map((k) => k.kind).sort();
-  const kind = el("select", { "aria-label": "Kind" }, ["", ...kinds].map((k) => el("option", { value: k }, k || "all kinds")));
+  const kinds = await api("/v1/jobs/kinds");  // the list's filter and the form's schemas
+  const kind = el("select", { "aria-label": "Kind" },
+    ["", ...kinds.map((k) => k.kind).sort()].map((k) => el("option", { value: k }, k || "all kinds")));
   const list = el("div", {}, el("div", { class: "empty" }, "Loading…"));
   let timer = null;
   let unfinished = [];
@@ -55,7 +56,7 @@ shell("jobs", async (main) => {
     } catch (error) { showError(list, error); }
   };
   [state, kind].forEach((f) => f.addEventListener("change", refresh));
-  main.replaceChildren(el("h1", {}, "Jobs"), await newJobPanel(new URLSearchParams(location.search), refresh),
+  main.replaceChildren(el("h1", {}, "Jobs"), await newJobPanel(new URLSearchParams(location.search), kinds, refresh),
     el("div", { class: "panel" }, el("div", { class: "controls", style: "padding-top:0" }, el("h2", { style: "margin:0" },
       "All jobs"), el("span", { style: "flex:1" }), cancelAll, kind, state), list));
   await refresh();

@@ -16,7 +16,16 @@ from sqlalchemy import func, select
 
 from model.formats import kitti, mot
 from server import clips, ingest
-from server.api.deps import IN_USE, SessionDep, SettingsDep, StorageDep, TeamDep, owned, refuse_while_used
+from server.api.deps import (
+    IN_USE,
+    SessionDep,
+    SettingsDep,
+    StorageDep,
+    TeamDep,
+    named_ids,
+    owned,
+    refuse_while_used,
+)
 from server.api.schemas import ClipOut, ReplacedOut
 from server.config import Settings
 from server.db.models import Annotation, CameraPose, Clip, TrackRun
@@ -80,8 +89,8 @@ def delete_clip(clip_id: int, session: SessionDep, team: TeamDep, storage: Stora
     a job reads it."""
     clip = owned(session, Clip, clip_id, team)
     runs = set(session.scalars(select(TrackRun.id).where(TrackRun.clip_id == clip_id)))  # an evaluate job reads it through them
-    refuse_while_used(session, team, f"clip {clip_id}", lambda p: clip_id in p.get("clip_ids", [p.get("clip_id")])
-                      or bool(runs.intersection(p.get("run_ids") or [p.get("run_id")])))
+    refuse_while_used(session, team, f"clip {clip_id}", lambda p: clip_id in named_ids(p, Clip)
+                      or not runs.isdisjoint(named_ids(p, TrackRun)))
     session.delete(clip)
     session.commit()
     storage.delete_prefix(clips.clip_prefix(clip_id))

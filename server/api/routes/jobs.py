@@ -15,18 +15,13 @@ from pydantic import ValidationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.api.deps import SessionDep, TeamDep, owned
+from server.api.deps import PARAM_ROWS, SessionDep, TeamDep, named_ids, owned
 from server.api.schemas import JobBatchIn, JobCancelIn, JobIn, JobKindOut, JobOut
-from server.db.models import JOB_FINAL_STATES, JOB_STATES, Clip, Job, ModelVersion, Team, TrackRun, utcnow
+from server.db.models import JOB_FINAL_STATES, JOB_STATES, Job, Team, utcnow
 from server.db.session import new_session
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 JobState = Literal[JOB_STATES]  # type: ignore[valid-type]
-
-# Params naming the team's rows: another team's id (or a missing one) is a 404 at submission, not a failed job.
-OWNED_PARAMS = {"clip_id": Clip, "clip_ids": Clip, "model_version_id": ModelVersion, "init_model_version_id": ModelVersion,
-                "run_id": TrackRun, "run_ids": TrackRun, "pseudolabel_job_ids": Job}
-
 
 # The OpenAPI entries of a submission's refusals beside the 422 of bad params.
 SUBMIT_ERRORS = {404: {"description": "a clip, model, run or job the params name is not the team's"},
@@ -40,11 +35,9 @@ def _kinds() -> dict:
 
 
 def _check_owned_params(session: Session, team: Team, params: dict) -> None:
-    for key, model in OWNED_PARAMS.items():
-        values = params.get(key)
-        for value in values if isinstance(values, list) else [values]:
-            if isinstance(value, int):
-                owned(session, model, value, team)
+    for model in dict.fromkeys(PARAM_ROWS.values()):
+        for row_id in named_ids(params, model):
+            owned(session, model, row_id, team)
 
 
 @router.get("/kinds", response_model=list[JobKindOut])

@@ -13,7 +13,7 @@ from fastapi import APIRouter, HTTPException, Query, Response, status
 from sqlalchemy import Select, select
 from sqlalchemy.orm import Session
 
-from server.api.deps import IN_USE, SessionDep, TeamDep, owned, refuse_while_used
+from server.api.deps import IN_USE, SessionDep, TeamDep, named_ids, owned, refuse_while_used
 from server.api.schemas_runs import RunOut, TrackBoxOut
 from server.db.models import Clip, Team, TrackBox, TrackRun
 
@@ -89,8 +89,7 @@ def delete_run(run_id: int, session: SessionDep, team: TeamDep) -> Response:
     """Delete a run and its boxes. Refused while a job still writes to it (the track job filling it, an
     evaluate job scoring it): cancel the job first. A live stream's run may go; the stream stops saving."""
     run = owned(session, TrackRun, run_id, team)
-    refuse_while_used(session, team, f"run {run_id}", lambda p: p["job_id"] == run.job_id or p.get("run_id") == run_id
-                      or run_id in (p.get("run_ids") or []))
+    refuse_while_used(session, team, f"run {run_id}", lambda p: p["job_id"] == run.job_id or run_id in named_ids(p, TrackRun))
     session.delete(run)
     session.commit()
     return Response(status_code=status.HTTP_204_NO_CONTENT)

@@ -17,6 +17,7 @@ from server.api.deps import (
     SettingsDep,
     StorageDep,
     TeamDep,
+    named_ids,
     owned,
     refuse_while_used,
 )
@@ -101,7 +102,7 @@ def delete_model(model_id: int, session: SessionDep, team: TeamDep, storage: Sto
     """Delete a model and its checkpoint (its runs stay, without a model); refused while a job uses it."""
     model = owned(session, ModelVersion, model_id, team)
     refuse_while_used(session, team, f"model {model_id}",
-                      lambda p: model_id in (p.get("model_version_id"), p.get("init_model_version_id")))
+                      lambda p: model_id in named_ids(p, ModelVersion))
     session.delete(model)
     session.commit()
     storage.delete_prefix(f"models/{model_id}/")
