@@ -135,3 +135,17 @@ def test_delete_clip_removes_rows_and_frames(api_client: TestClient, auth_header
     assert api_client.delete(f"/v1/clips/{clip['id']}", headers=auth_headers).status_code == 204
     assert api_client.get(f"/v1/clips/{clip['id']}", headers=auth_headers).status_code == 404
     assert not frames_dir.exists()
+
+
+def test_clips_are_found_by_name(api_client: TestClient, auth_headers: dict, tiny_video, tmp_path: Path) -> None:
+    video = tiny_video(tmp_path / "v.mp4", frames=2, size=(32, 24))
+    ids = {name: _upload(api_client, auth_headers, video, name=name).json()["id"] for name in ("QSearch_A", "qsearch%B")}
+
+    def found(q: str) -> list[int]:
+        response = api_client.get("/v1/clips", headers=auth_headers, params={"q": q})
+        assert response.status_code == 200, response.text
+        return [c["id"] for c in response.json()]
+
+    assert found("QSEARCH") == [ids["qsearch%B"], ids["QSearch_A"]]  # any case, newest first
+    assert found("h_") == [ids["QSearch_A"]] and found("h%") == [ids["qsearch%B"]]  # LIKE's wildcards are literal
+    assert found("qsearch-none") == []

@@ -106,10 +106,12 @@ def test_runs_api_exports_and_evaluate_job(client: TestClient, make_team, run_jo
     from server.db.session import session_scope
 
     other_id = _team_id(api_client, other)
-    with session_scope() as session:  # more runs than one zip holds: narrow them first
+    with session_scope() as session:  # more runs than a page lists: the zip, streamed, holds them all
         session.add_all(TrackRun(team_id=other_id, source="upload", config={}) for _ in range(1001))
-    too_many = api_client.get("/v1/runs/export", headers=other)
-    assert too_many.status_code == 422 and "more than 1000 runs match" in too_many.text
+    with api_client.stream("GET", "/v1/runs/export", headers=other) as every:
+        assert every.status_code == 200 and "content-length" not in every.headers
+        with zipfile.ZipFile(io.BytesIO(every.read())) as archive:
+            assert len(json.loads(archive.read("runs.json"))) == 1001 and len(archive.namelist()) == 1002
     assert len(api_client.get("/v1/runs", headers=other, params={"limit": 1000}).json()) == 1000
 
     job = run_job(api_client, auth_headers, "evaluate", {"run_id": run_id})

@@ -316,20 +316,70 @@ def test_another_team_sees_nothing(browser: object, service: Service, clip: dict
     keep(page, "other-team")
 
 
-def test_a_full_list_says_it_shows_only_the_latest(browser: object, service: Service) -> None:
+def test_a_long_list_pages_and_its_zip_holds_every_page(browser: object, service: Service) -> None:
     from server.db.models import TrackRun
     from server.db.session import session_scope
 
     with api(service, service.other_key) as client:
         team_id = client.get("/v1/team").json()["id"]
     with session_scope() as session:
-        session.add_all(TrackRun(team_id=team_id, source="upload", config={}) for _ in range(1000))
+        session.add_all(TrackRun(team_id=team_id, source="upload", config={}) for _ in range(1001))
     page = open_page(browser, service, service.other_key)
     page.goto("/web/runs.html")
-    page.get_by_test_id("list-full").filter(has_text="The latest 1000 runs are shown.").wait_for()
+    pager = page.get_by_test_id("pager")
+    pager.filter(has_text="Showing runs 1–1000, newest first; the zips hold every page's").wait_for()
     assert page.locator("tr[data-run]").count() == 1000
+    pager.get_by_role("button", name="Older ›").click()
+    pager.filter(has_text="Showing runs 1001–1001, newest first").wait_for()
+    assert page.locator("tr[data-run]").count() == 1 and "offset=1000" in page.url
+    assert pager.get_by_role("button", name="Older ›").is_disabled()
+    keep(page, "runs-older-page")
+    page.reload()  # the address keeps the page
+    pager.filter(has_text="Showing runs 1001–1001, newest first").wait_for()
+    pager.get_by_role("button", name="‹ Newer").click()
+    pager.filter(has_text="Showing runs 1–1000").wait_for()
+    with page.expect_download() as download:
+        page.get_by_role("button", name="Tracks (MOT zip)").click()
+    with zipfile.ZipFile(download.value.path()) as archive:
+        assert len(json.loads(archive.read("runs.json"))) == 1001
     with session_scope() as session:
         session.query(TrackRun).filter(TrackRun.team_id == team_id).delete()
+
+
+def test_clips_are_found_by_name_and_picked_by_a_find_box(browser: object, service: Service, clip: dict) -> None:
+    with api(service) as client:
+        harbour = {side: client.post("/v1/clips", files={"file": (f"{side}.zip", kitti_zip(frames=2), "application/zip")},
+                                     data={"name": f"harbour-{side}"}).json()["id"] for side in ("east", "west")}
+    page = open_page(browser, service)
+    page.goto("/web/clips.html")
+    page.locator(f"tr[data-clip='{clip['id']}']").wait_for()
+    page.get_by_label("Find clips by name").fill("HARBOUR")
+    page.locator(f"tr[data-clip='{clip['id']}']").wait_for(state="detached")
+    assert sorted(int(r.get_attribute("data-clip")) for r in page.locator("tr[data-clip]").all()) == sorted(harbour.values())
+    assert "q=HARBOUR" in page.url
+    keep(page, "clips-found")
+    page.get_by_label("Find clips by name").fill("harbour-nowhere")
+    page.get_by_text("No clip's name holds “harbour-nowhere”.").wait_for()
+    page.get_by_label("Find clips by name").fill("harbour")
+    page.get_by_test_id("clip-jobs").get_by_role("link", name="Track these 2…").click()
+    form = page.get_by_test_id("new-job")
+    picker = form.get_by_label("clip_id")
+    picker.wait_for()
+    chosen = "s => [...s.selectedOptions].map(o => Number(o.value)).sort((a, b) => a - b)"
+    assert picker.evaluate(chosen) == sorted(harbour.values())
+    page.get_by_test_id("job-kind").select_option("probe")
+    form.get_by_label("Find clips").fill("WEST")
+    form.get_by_role("button", name="All 1 shown").click()
+    assert picker.evaluate(chosen) == [harbour["west"]]
+    assert form.get_by_test_id("chosen-clip_id").inner_text().startswith("1 of ")
+    keep(page, "job-form-find")
+    form.get_by_role("button", name="Submit job").click()
+    page.wait_for_url("**/web/job.html?id=*")
+    page.locator(".badge.succeeded").wait_for()
+    with api(service) as client:
+        job = client.get(f"/v1/jobs/{int(page.url.rsplit('=', 1)[1])}").json()
+        assert job["kind"] == "probe" and job["clip_id"] == harbour["west"]
+        assert all(client.delete(f"/v1/clips/{i}").status_code == 204 for i in harbour.values())
 
 
 def test_live_3d_viewer_opens_from_the_clip_page(browser: object, service: Service, clip: dict) -> None:

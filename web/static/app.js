@@ -47,10 +47,31 @@ export async function api(path, { method = "GET", body, raw = false } = {}) {
   return res.status === 204 ? null : res.json();
 }
 
-// The most rows a page asks a list endpoint for (the API's own cap): a page that gets `limit` rows says so.
+// The most rows a page asks a list endpoint for at once (the API's own cap); more come page by page.
 export const LIST_LIMIT = 1000;
-export const fullList = (items, what, limit = LIST_LIMIT) => (items.length >= limit
-  ? el("div", { class: "notice", "data-testid": "list-full" }, `The latest ${limit} ${what} are shown.`) : "");
+
+// The page's address with `changes` made to its query (an empty value removed), kept without a reload, so
+// that a reload or a shared link shows the same filters and page.
+export function setQuery(changes) {
+  const query = new URLSearchParams(location.search);
+  for (const [name, value] of Object.entries(changes)) {
+    if (value === "" || value == null || value === 0) query.delete(name);
+    else query.set(name, value);
+  }
+  const text = query.toString();
+  history.replaceState(null, "", text ? `?${text}` : location.pathname);
+}
+
+// Where a list page is in its list (`?offset=`): which rows it shows, and Newer / Older when there are more
+// (a page of `limit` rows may have older ones). `go(offset)` shows another page.
+export const pageOffset = () => Math.max(0, Math.floor(Number(param("offset"))) || 0);
+export function pager(items, what, limit, offset, go, note = "") {
+  if (!offset && items.length < limit) return "";
+  const move = (label, to, enabled) => el("button", { class: "secondary", disabled: !enabled || null, onclick: () => go(to) }, label);
+  return el("div", { class: "controls", "data-testid": "pager" },
+    el("span", { class: "muted" }, items.length ? `Showing ${what} ${offset + 1}–${offset + items.length}, newest first${note}` : `No older ${what}.`),
+    move("‹ Newer", Math.max(0, offset - limit), offset > 0), move("Older ›", offset + limit, items.length >= limit));
+}
 
 // List endpoints may answer a bare list or a page object; the pages only need the rows.
 export const rows = (resp) => (Array.isArray(resp) ? resp : resp?.items ?? resp?.results ?? []);
@@ -135,11 +156,13 @@ export function deleteButton(what, path, question, onDeleted, verb = "Delete") {
 }
 
 // Links to the new-job form for clips: pseudo-label and track each (one job per clip), train one network on
-// them; `all` words them for the team's whole list.
-export function clipJobLinks(ids, all) {
-  return el("div", { class: "controls", "data-testid": "clip-jobs" }, [["pseudolabel", "clip_id", "Pseudo-label", "Pseudo-label all"],
-    ["train", "clip_ids", "Train", "Train on all"], ["track", "clip_id", "Track", "Track all"]].map(([kind, key, one, every]) =>
-    el("a", { class: "button secondary", href: `/web/jobs.html?kind=${kind}&${key}=${ids.join(",")}` }, `${all ? every : one}…`)));
+// them. `scope` words them: "one" clip, "all" the team's clips, or "these" (a page of them, or those found).
+export function clipJobLinks(ids, scope) {
+  const which = scope === "all" ? " all" : ` these ${ids.length}`;
+  return el("div", { class: "controls", "data-testid": "clip-jobs" }, [["pseudolabel", "clip_id", "Pseudo-label", "Pseudo-label"],
+    ["train", "clip_ids", "Train", "Train on"], ["track", "clip_id", "Track", "Track"]].map(([kind, key, one, many]) =>
+    el("a", { class: "button secondary", href: `/web/jobs.html?kind=${kind}&${key}=${ids.join(",")}` },
+      `${scope === "one" ? one : `${many}${which}`}…`)));
 }
 
 // The page shell: navigation and the API key field. `load` runs once a key is known and again when it changes.

@@ -217,7 +217,7 @@ shell("clips", async (main) => {
           el("dt", {}, "Cameras"), el("dd", {}, (clip.cameras ?? []).map((c) => c.name).join(", ") || "—"),
           el("dt", {}, "Created"), el("dd", {}, when(clip.created_at))),
         el("h2", { style: "margin-top:16px" }, "Jobs"),
-        clipJobLinks([clip.id], false),
+        clipJobLinks([clip.id], "one"),
         el("h2", { style: "margin-top:16px" }, "3D"), viewerButtons,
         el("h2", { style: "margin-top:16px" }, "Runs"),
         runs.length ? el("ul", { "data-testid": "clip-runs" }, runs.map((r) => {

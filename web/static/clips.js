@@ -1,7 +1,7 @@
-// Clips: the team's clips, an upload form (several files at once) with progress, deletion, and jobs on
-// all the clips at once.
-import { api, authHeaders, badge, clipJobLinks, deleteButton, el, fmt, fullList, rows, shell, showError, when, ApiError,
-  LIST_LIMIT } from "/web/app.js";
+// Clips: the team's clips (found by name, a page at a time), an upload form (several files at once) with
+// progress, deletion, and jobs on all the clips listed at once.
+import { api, authHeaders, badge, clipJobLinks, deleteButton, el, fmt, pageOffset, pager, param, rows, setQuery, shell,
+  showError, when, ApiError, LIST_LIMIT } from "/web/app.js";
 
 // One file's upload, its progress reported as it goes (XMLHttpRequest: fetch() reports no upload progress):
 // the new clip, or an ApiError with the server's words.
@@ -88,14 +88,32 @@ function clipTable(clips, onDeleted) {
       onDeleted))))));
 }
 
+// Clips found by name (`?q=`), a page at a time (`?offset=`).
 shell("clips", async (main) => {
-  const list = el("div", { class: "panel" }, el("h2", {}, "Clips"), el("div", { class: "empty" }, "Loading…"));
+  const search = el("input", { type: "search", placeholder: "Find clips by name", "aria-label": "Find clips by name",
+    value: param("q") ?? "" });
+  const links = el("span");
+  const list = el("div", {}, el("div", { class: "empty" }, "Loading…"));
+  let offset = pageOffset();
+  let asked = 0;  // a reply to an earlier search, come late, is dropped
   const refresh = async () => {
-    const clips = rows(await api(`/v1/clips?limit=${LIST_LIMIT}`));
-    list.replaceChildren(el("div", { class: "controls", style: "padding-top:0" }, el("h2", { style: "margin:0" }, "Clips"),
-      el("span", { style: "flex:1" }), clips.length ? clipJobLinks(clips.map((c) => c.id), true) : ""),
-    fullList(clips, "clips"), clipTable(clips, refresh));
+    const q = search.value.trim();
+    const mine = ++asked;
+    setQuery({ q, offset });
+    const clips = rows(await api(`/v1/clips?${new URLSearchParams({ limit: LIST_LIMIT, offset, ...(q ? { q } : {}) })}`));
+    if (mine !== asked) return;
+    const whole = !q && !offset && clips.length < LIST_LIMIT;
+    links.replaceChildren(clips.length ? clipJobLinks(clips.map((c) => c.id), whole ? "all" : "these") : "");
+    list.replaceChildren(pager(clips, "clips", LIST_LIMIT, offset, (to) => { offset = to; refresh().catch((e) => showError(list, e)); }),
+      clips.length || !q ? clipTable(clips, refresh) : el("div", { class: "empty" }, `No clip's name holds “${q}”.`));
   };
-  main.replaceChildren(el("h1", {}, "Clips"), uploadForm(() => refresh().catch((e) => showError(list, e))), list);
+  let typing = null;
+  search.addEventListener("input", () => {
+    clearTimeout(typing);
+    typing = setTimeout(() => { offset = 0; refresh().catch((e) => showError(list, e)); }, 300);
+  });
+  main.replaceChildren(el("h1", {}, "Clips"), uploadForm(() => refresh().catch((e) => showError(list, e))),
+    el("div", { class: "panel" }, el("div", { class: "controls", style: "padding-top:0" }, el("h2", { style: "margin:0" }, "Clips"),
+      search, el("span", { style: "flex:1" }), links), list));
   await refresh();
 });

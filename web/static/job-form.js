@@ -66,6 +66,30 @@ function labelChoice(clipSelect, labelJobs, earlierClips, earlier) {
     : selects.map((s) => (s.value === "" ? null : Number(s.value))))];
 }
 
+// A multiple select of the team's rows with a box that finds them by their label (hundreds of clips do not
+// fit a list), All (the rows shown, once some are found) and how many are chosen.
+function pickList(select, what, name) {
+  const find = el("input", { type: "search", placeholder: `Find ${what}`, "aria-label": `Find ${what}` });
+  const count = el("span", { class: "muted", "data-testid": `chosen-${name}` });
+  const all = el("button", { type: "button", class: "secondary", onclick: () => {
+    [...select.options].forEach((o) => { o.selected = !o.hidden; });
+    select.dispatchEvent(new Event("change"));
+  } });
+  const update = () => {
+    const shown = [...select.options].filter((o) => !o.hidden).length;
+    all.textContent = find.value.trim() ? `All ${shown} shown` : `All ${what}`;
+    count.textContent = `${chosen(select).length} of ${select.options.length} chosen`;
+  };
+  find.addEventListener("input", () => {
+    const words = find.value.trim().toLowerCase();
+    for (const o of select.options) o.hidden = Boolean(words) && !o.textContent.toLowerCase().includes(words);
+    update();
+  });
+  select.addEventListener("change", update);
+  update();
+  return el("span", { class: "pick" }, el("span", { class: "stack" }, find, select), el("span", { class: "stack" }, all, count));
+}
+
 // One parameter's control and how to read it: undefined leaves the parameter to its default. `form` holds
 // the controls made so far (a later one may follow an earlier one) and the preset parameters.
 function field(name, spec, required, picks, preset, form) {
@@ -83,12 +107,8 @@ function field(name, spec, required, picks, preset, form) {
       multiple || (required && picks[PICKS[name]].length) ? [] : [option("", `(${required ? `no ${PICKS[name]} yet` : "none"})`)],
       picks[PICKS[name]].map(([value, label]) => option(value, label, wanted.has(String(value)))));
     if (!multiple) return [select, () => (select.value === "" ? undefined : Number(select.value))];
-    const all = el("button", { type: "button", class: "secondary", onclick: () => {
-      [...select.options].forEach((o) => { o.selected = true; });
-      select.dispatchEvent(new Event("change"));
-    } }, `All ${PICKS[name]}`);
     const read = () => (chosen(select).length || required ? chosen(select) : undefined);  // none: the default
-    return [el("span", { class: "pick" }, select, all), read, select];
+    return [pickList(select, PICKS[name], name), read, select];
   }
   if (spec.enum) {
     const select = el("select", { id }, spec.nullable ? [option("", "(none)")] : [],

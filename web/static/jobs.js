@@ -1,6 +1,7 @@
 // Jobs: a new job (pseudo-label, train, track, evaluate; one per clip for several clips), every job of the
-// team with its live progress (narrowed to a kind or a state); cancel the unfinished ones, one or all listed.
-import { api, badge, el, fullList, progressBar, rows, shell, showError, when } from "/web/app.js";
+// team with its live progress (narrowed to a kind or a state, a page at a time: `?offset=`); cancel the
+// unfinished ones, one or all listed.
+import { api, badge, el, pageOffset, pager, progressBar, rows, setQuery, shell, showError, when } from "/web/app.js";
 import { newJobPanel } from "/web/job-form.js";
 import { FINAL, cancelButton } from "/web/job-actions.js";
 
@@ -37,6 +38,7 @@ shell("jobs", async (main) => {
   const list = el("div", {}, el("div", { class: "empty" }, "Loading…"));
   let timer = null;
   let unfinished = [];
+  let offset = pageOffset();
   const cancelAll = el("button", { class: "danger", style: "display:none", onclick: async () => {
     if (!confirm(`Cancel the ${unfinished.length} unfinished jobs listed?`)) return;
     try { await api("/v1/jobs/cancel", { method: "POST", body: { job_ids: unfinished.map((j) => j.id) } }); }
@@ -47,15 +49,16 @@ shell("jobs", async (main) => {
     clearTimeout(timer);
     try {
       const query = new URLSearchParams(Object.entries({ state: state.value, kind: kind.value }).filter(([, v]) => v));
-      const jobs = rows(await api(`/v1/jobs?limit=${JOB_LIMIT}&${query}`));
-      list.replaceChildren(fullList(jobs, "jobs", JOB_LIMIT), jobTable(jobs, refresh));
+      const jobs = rows(await api(`/v1/jobs?limit=${JOB_LIMIT}&offset=${offset}&${query}`));
+      list.replaceChildren(pager(jobs, "jobs", JOB_LIMIT, offset, (to) => { offset = to; setQuery({ offset }); refresh(); }),
+        jobTable(jobs, refresh));
       unfinished = jobs.filter((j) => !FINAL.has(j.state));
       cancelAll.textContent = `Cancel ${unfinished.length} unfinished`;
       cancelAll.style.display = unfinished.length > 1 ? "" : "none";
       if (unfinished.length) timer = setTimeout(refresh, POLL_MS);
     } catch (error) { showError(list, error); }
   };
-  [state, kind].forEach((f) => f.addEventListener("change", refresh));
+  [state, kind].forEach((f) => f.addEventListener("change", () => { offset = 0; setQuery({ offset }); refresh(); }));
   main.replaceChildren(el("h1", {}, "Jobs"), await newJobPanel(new URLSearchParams(location.search), kinds, refresh),
     el("div", { class: "panel" }, el("div", { class: "controls", style: "padding-top:0" }, el("h2", { style: "margin:0" },
       "All jobs"), el("span", { style: "flex:1" }), cancelAll, kind, state), list));

@@ -1,6 +1,8 @@
 // Runs: the team's tracking runs with their headline metrics, narrowed to a clip or a model
-// (`runs.html?model=N&clip=C`), the listed runs scored together or their tracks in one zip, and deletion.
-import { api, deleteButton, download, el, fullList, param, rows, shell, showError, teamModels, when, LIST_LIMIT } from "/web/app.js";
+// (`runs.html?model=N&clip=C`) and a page at a time (`&offset=`), the listed runs scored together, every
+// run of the filters' tracks in one zip, and deletion.
+import { api, deleteButton, download, el, pageOffset, pager, param, rows, setQuery, shell, showError, teamModels, when,
+  LIST_LIMIT } from "/web/app.js";
 import { headline } from "/web/metrics.js";
 
 function runTable(runs, onDeleted, narrowed) {
@@ -40,20 +42,22 @@ shell("runs", async (main) => {
     download(`/v1/runs/export?format=${f}&${query}`, `runs-${f}.zip`)
       .catch((e) => showError(message, e)) }, `Tracks (${f.toUpperCase()} zip)`));
   const evaluate = el("a", { class: "button secondary" }, "Evaluate together…");
+  let offset = pageOffset();
   const show = async () => {
     query = new URLSearchParams();
     const [clip, model] = filters.map((f) => f.value);
     if (clip) query.set("clip_id", clip);
     if (model) query.set("model_version_id", model);
-    const here = new URLSearchParams(Object.entries({ clip, model }).filter(([, v]) => v)).toString();
-    history.replaceState(null, "", here ? `?${here}` : location.pathname);
-    shown = rows(await api(`/v1/runs?limit=${LIST_LIMIT}&${query}`));
+    setQuery({ clip, model, offset });
+    shown = rows(await api(`/v1/runs?limit=${LIST_LIMIT}&offset=${offset}&${query}`));
     exports.forEach((b) => { b.disabled = !shown.length; });
     evaluate.href = `/web/jobs.html?kind=evaluate&run_ids=${shown.map((r) => r.id).join(",")}`;
     evaluate.style.display = shown.length ? "" : "none";
-    list.replaceChildren(fullList(shown, "runs"), runTable(shown, show, Boolean(here)));
+    const go = (to) => { offset = to; show().catch((e) => showError(list, e)); };
+    list.replaceChildren(pager(shown, "runs", LIST_LIMIT, offset, go, "; the zips hold every page's"),
+      runTable(shown, show, Boolean(clip || model)));
   };
-  filters.forEach((f) => f.addEventListener("change", () => show().catch((e) => showError(list, e))));
+  filters.forEach((f) => f.addEventListener("change", () => { offset = 0; show().catch((e) => showError(list, e)); }));
   main.replaceChildren(el("h1", {}, "Runs"), el("div", { class: "panel" },
     el("div", { class: "controls", style: "padding-top:0" }, ...filters, el("span", { style: "flex:1" }),
       el("span", { class: "muted" }, "These runs:"), evaluate, ...exports), message, list));

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import tempfile
 import zipfile
@@ -71,10 +72,16 @@ def upload_clip(session: SessionDep, team: TeamDep, storage: StorageDep, setting
 
 
 @router.get("", response_model=list[ClipOut])
-def list_clips(session: SessionDep, team: TeamDep, limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+def list_clips(session: SessionDep, team: TeamDep,
+               q: Annotated[str | None, Query(max_length=200,
+                                              description="only clips whose name holds this, in any case")] = None,
+               limit: Annotated[int, Query(ge=1, le=1000)] = 100,
                offset: Annotated[int, Query(ge=0)] = 0) -> list[ClipOut]:
-    rows = session.scalars(select(Clip).where(Clip.team_id == team.id).order_by(Clip.id.desc())
-                           .limit(limit).offset(offset)).all()
+    query = select(Clip).where(Clip.team_id == team.id)
+    if q:
+        literal = re.sub(r"([%_\\])", r"\\\1", q)  # LIKE's wildcards in the name searched are themselves
+        query = query.where(Clip.name.ilike(f"%{literal}%", escape="\\"))
+    rows = session.scalars(query.order_by(Clip.id.desc()).limit(limit).offset(offset)).all()
     return [clip_out(session, c) for c in rows]
 
 

@@ -7,21 +7,24 @@ import io
 import json
 import re
 import zipfile
+from collections.abc import Iterator
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
+from fastapi.responses import StreamingResponse
 from sqlalchemy import Select, select
 from sqlalchemy.orm import Session
 
 from server.api.deps import IN_USE, SessionDep, TeamDep, named_ids, owned, refuse_while_used
 from server.api.schemas_runs import RunOut, TrackBoxOut
 from server.db.models import Clip, Team, TrackBox, TrackRun
+from server.db.session import new_session
 
 router = APIRouter(prefix="/v1/runs", tags=["runs"])
 MEDIA = {"mot": "text/plain", "kitti": "text/plain", "json": "application/json"}
 EXTENSION = {"mot": "txt", "kitti": "txt", "json": "json"}
 TrackFormat = Literal["mot", "kitti", "json"]
-MAX_LISTED_RUNS = 1000  # a page lists, and a zip holds, at most this many
+MAX_LISTED_RUNS = 1000  # a page lists, and a zip names by id, at most this many
 
 
 def _team_runs(team: Team, clip_id: int | None, model_version_id: int | None) -> Select:
@@ -49,34 +52,58 @@ def _track_file(session: Session, run_id: int, format: TrackFormat, frame_from: 
     return format_tracks(states, format, names)
 
 
-@router.get("/export", response_class=Response, responses={200: {"content": {"application/zip": {}}}})
+class _Chunks(io.RawIOBase):
+    """A write-only stream that zipfile writes into and the response takes from, file by file: the zip
+    is streamed with data descriptors (zipfile's way for an unseekable output), never held whole."""
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = []
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, data: bytes) -> int:
+        self.parts.append(bytes(data))
+        return len(data)
+
+    def take(self) -> bytes:
+        data, self.parts = b"".join(self.parts), []
+        return data
+
+
+def _zip_runs(manifest: list[dict], format: TrackFormat) -> Iterator[bytes]:
+    """The zip's bytes, a run's file at a time, read in a session of its own: the request's session is
+    closed once the route returns, before the response streams."""
+    sink = _Chunks()
+    with new_session() as session, zipfile.ZipFile(sink, "w", zipfile.ZIP_DEFLATED) as archive:
+        for entry in manifest:
+            archive.writestr(entry["file"], _track_file(session, entry["run_id"], format))
+            yield sink.take()
+        archive.writestr("runs.json", json.dumps(manifest, indent=1))
+    yield sink.take()
+
+
+@router.get("/export", response_class=StreamingResponse, responses={200: {"content": {"application/zip": {}}}})
 def export_runs(session: SessionDep, team: TeamDep,
                 run_id: Annotated[list[int] | None, Query(max_length=MAX_LISTED_RUNS)] = None,
                 clip_id: int | None = None, model_version_id: int | None = None,
-                format: TrackFormat = "mot") -> Response:
+                format: TrackFormat = "mot") -> StreamingResponse:
     """Several runs' tracks in one zip (every clip tracked with a model, downloaded at once): the runs named
-    (`run_id`, repeated), or else those the list's filters give; a file per run, named by its id and its
-    clip, and `runs.json`, which says which run, clip and model each file is."""
+    (`run_id`, repeated), or else every run the list's filters give; a file per run, named by its id and its
+    clip, and `runs.json`, which says which run, clip and model each file is. Streamed as it is written."""
     if run_id:
         runs = [owned(session, TrackRun, i, team) for i in dict.fromkeys(run_id)]
     else:
-        runs = list(session.scalars(_team_runs(team, clip_id, model_version_id).limit(MAX_LISTED_RUNS + 1)))
-        if len(runs) > MAX_LISTED_RUNS:
-            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
-                                {"error": f"more than {MAX_LISTED_RUNS} runs match: narrow them by clip_id or "
-                                          "model_version_id, or name them with run_id", "field": "run_id"})
+        runs = list(session.scalars(_team_runs(team, clip_id, model_version_id)))
     clips = {c.id: c.name for c in session.scalars(select(Clip).where(Clip.id.in_({r.clip_id for r in runs})))}
-    out, manifest = io.BytesIO(), []
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:
-        for run in runs:
-            clip = clips.get(run.clip_id)
-            name = f"run-{run.id}-{re.sub(r'[^A-Za-z0-9._-]+', '_', clip) if clip else 'no-clip'}.{EXTENSION[format]}"
-            archive.writestr(name, _track_file(session, run.id, format))
-            manifest.append({"file": name, "run_id": run.id, "clip_id": run.clip_id, "clip_name": clip,
-                             "model_version_id": run.model_version_id, "source": run.source})
-        archive.writestr("runs.json", json.dumps(manifest, indent=1))
-    return Response(out.getvalue(), media_type="application/zip",
-                    headers={"Content-Disposition": f'attachment; filename="runs-{format}.zip"'})
+    manifest = []
+    for run in runs:
+        clip = clips.get(run.clip_id)
+        name = f"run-{run.id}-{re.sub(r'[^A-Za-z0-9._-]+', '_', clip) if clip else 'no-clip'}.{EXTENSION[format]}"
+        manifest.append({"file": name, "run_id": run.id, "clip_id": run.clip_id, "clip_name": clip,
+                         "model_version_id": run.model_version_id, "source": run.source})
+    return StreamingResponse(_zip_runs(manifest, format), media_type="application/zip",
+                             headers={"Content-Disposition": f'attachment; filename="runs-{format}.zip"'})
 
 
 @router.get("/{run_id}", response_model=RunOut)
