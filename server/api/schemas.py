@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
 
 class Out(BaseModel):
@@ -63,6 +63,12 @@ class ClipOut(Out):
     cameras: list[CameraOut] = []
     num_annotations: int = 0
     has_poses: bool = False
+
+
+class RenameIn(BaseModel):
+    """A clip's or a model's new name (an upload is named after its file); blank, or only spaces, is refused."""
+
+    name: Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=200)]
 
 
 class ReplacedOut(BaseModel):

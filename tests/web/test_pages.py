@@ -137,6 +137,13 @@ def test_clip_detail_draws_the_boxes(browser: object, service: Service, clip: di
     wait_for_pixel(page, moved, (OBJECTS[0][2][1] + OBJECTS[0][2][3]) // 2, car)
     assert canvas_pixel(page, "frame-canvas", OBJECTS[0][2][0], HEIGHT // 2) != car  # the old position is clear
     keep(page, "clip")
+    page.once("dialog", lambda dialog: dialog.accept("harbour, first pass"))
+    page.get_by_test_id("rename").click()
+    page.get_by_role("heading", name="harbour, first pass").wait_for()
+    assert page.title() == "harbour, first pass · P3DTrack"
+    with api(service) as client:
+        assert client.get(f"/v1/clips/{clip['id']}").json()["name"] == "harbour, first pass"
+        client.patch(f"/v1/clips/{clip['id']}", json={"name": clip["name"]})
 
 
 def test_job_page_shows_live_progress(browser: object, service: Service, clip: dict) -> None:
@@ -496,6 +503,9 @@ def test_models_page_lists_downloads_streams_with_and_deletes_a_model(browser: o
     row.get_by_role("link", name="Runs").click()
     page.get_by_label("Model").filter(has=page.locator(f"option:checked[value='{model_id}']")).wait_for()
     page.goto("/web/models.html")
+    page.once("dialog", lambda dialog: dialog.accept("harbour model"))
+    row.get_by_test_id("rename").click()
+    row.filter(has_text="harbour model").wait_for()
     page.on("dialog", lambda dialog: dialog.accept())
     row.get_by_test_id("delete").click()
     row.wait_for(state="detached")

@@ -155,6 +155,22 @@ export function deleteButton(what, path, question, onDeleted, verb = "Delete") {
   } }, verb);
 }
 
+// A Rename… button for a clip or a model: asks for the new name (the current one offered), sends PATCH
+// `path`, and on a refusal says the server's reason.
+export function renameButton(what, path, name, onRenamed) {
+  let current = name;
+  return el("button", { class: "secondary", "data-testid": "rename", onclick: async (event) => {
+    event.stopPropagation();
+    const wanted = prompt(`New name for ${what}:`, current);
+    if (wanted === null || wanted.trim() === current) return;
+    try {
+      const renamed = await api(path, { method: "PATCH", body: { name: wanted } });
+      current = renamed.name;
+      onRenamed(renamed);
+    } catch (error) { alert(`${what} was not renamed: ${error.message}`); }
+  } }, "Rename…");
+}
+
 // Links to the new-job form for clips: pseudo-label and track each (one job per clip), train one network on
 // them. `scope` words them: "one" clip, "all" the team's clips, or "these" (a page of them, or those found).
 export function clipJobLinks(ids, scope) {

@@ -1,6 +1,6 @@
 // A clip: its frames played on a canvas with the 2D boxes of the ground truth or of a run drawn over
 // them, and a per-track timeline (one row per track, a bar where it is present).
-import { api, badge, clipJobLinks, download, el, fmt, param, rows, shell, showError, when } from "/web/app.js";
+import { api, badge, clipJobLinks, download, el, fmt, param, renameButton, rows, shell, showError, when } from "/web/app.js";
 import { css, trackColor } from "/web/colors.js";
 import { headline } from "/web/metrics.js";
 
@@ -153,7 +153,9 @@ async function runBoxes(runId, numFrames) {
 shell("clips", async (main) => {
   const id = Number(param("id"));
   const clip = await api(`/v1/clips/${id}`);
-  document.title = `${clip.name} · P3DTrack`;
+  const title = el("h1", { style: "margin:0" });
+  const named = (name) => { title.textContent = name; document.title = `${name} · P3DTrack`; };
+  named(clip.name);
   const runs = rows(await api(`/v1/runs?clip_id=${id}`).catch(() => [])).filter((r) => r.clip_id === id);
   const gt = rows(await api(`/v1/clips/${id}/annotations`)).map(normalise);
 
@@ -197,7 +199,8 @@ shell("clips", async (main) => {
     } }, "Download 3D scene (HTML)"));
 
   main.replaceChildren(
-    el("h1", {}, clip.name, " ", badge(clip.status)),
+    el("div", { class: "controls", style: "padding-top:0" }, title, badge(clip.status),
+      renameButton(`clip ${clip.id}`, `/v1/clips/${clip.id}`, clip.name, (renamed) => named(renamed.name))),
     el("div", { class: "row" },
       el("div", { class: "grow" },
         el("div", { class: "panel" },

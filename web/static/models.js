@@ -1,11 +1,11 @@
 // Models: the team's trained or uploaded networks, what each learned from and how its training ended,
 // with its checkpoint, the way to track clips with it (a job, or a live stream) and to its runs, and deletion.
-import { deleteButton, download, el, fmt, shell, teamModels, when } from "/web/app.js";
+import { deleteButton, download, el, fmt, renameButton, shell, teamModels, when } from "/web/app.js";
 
 // The last loss of each stage the network learned: the detector's total, the 3D centres' L3D, the matching's F1.
 const LOSSES = [["det", "total", "det loss"], ["3drl", "3d", "L3D"], ["assoc", "match_f1", "match F1"]];
 
-function modelTable(models, onDeleted) {
+function modelTable(models, onChanged) {
   if (!models.length) return el("div", { class: "empty" }, "No models yet: submit a train job or upload a checkpoint.");
   return el("table", { class: "data", "data-testid": "model-table" },
     el("thead", {}, el("tr", {}, ["ID", "Name", "Network", "Clips"].map((h) => el("th", {}, h)),
@@ -26,8 +26,9 @@ function modelTable(models, onDeleted) {
           el("a", { class: "button secondary", href: `/web/stream.html?model=${m.id}` }, "Stream"), " ",
           el("button", { class: "secondary", "data-testid": "checkpoint",
             onclick: () => download(`/v1/models/${m.id}/checkpoint`, `model-${m.id}.pt`) }, "Checkpoint"), " ",
+          renameButton(`model ${m.id}`, `/v1/models/${m.id}`, m.name, onChanged), " ",
           deleteButton(`Model ${m.id}`, `/v1/models/${m.id}`,
-            `Delete model ${m.id} (${m.name}) and its checkpoint? Its runs stay, without a model.`, onDeleted)));
+            `Delete model ${m.id} (${m.name}) and its checkpoint? Its runs stay, without a model.`, onChanged)));
     })));
 }
 

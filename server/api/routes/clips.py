@@ -27,7 +27,7 @@ from server.api.deps import (
     owned,
     refuse_while_used,
 )
-from server.api.schemas import ClipOut, ReplacedOut
+from server.api.schemas import ClipOut, RenameIn, ReplacedOut
 from server.config import Settings
 from server.db.models import Annotation, CameraPose, Clip, TrackRun
 from server.safezip import LimitExceeded
@@ -88,6 +88,15 @@ def list_clips(session: SessionDep, team: TeamDep,
 @router.get("/{clip_id}", response_model=ClipOut)
 def get_clip(clip_id: int, session: SessionDep, team: TeamDep) -> ClipOut:
     return clip_out(session, owned(session, Clip, clip_id, team))
+
+
+@router.patch("/{clip_id}", response_model=ClipOut)
+def rename_clip(clip_id: int, body: RenameIn, session: SessionDep, team: TeamDep) -> ClipOut:
+    """Rename a clip; its jobs, runs and labels name it by id, so they follow it."""
+    clip = owned(session, Clip, clip_id, team)
+    clip.name = body.name
+    session.commit()
+    return clip_out(session, clip)
 
 
 @router.delete("/{clip_id}", status_code=status.HTTP_204_NO_CONTENT, responses=IN_USE)

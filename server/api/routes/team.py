@@ -21,7 +21,7 @@ from server.api.deps import (
     owned,
     refuse_while_used,
 )
-from server.api.schemas import KeyIn, KeyInfoOut, KeyOut, ModelVersionOut, TeamOut
+from server.api.schemas import KeyIn, KeyInfoOut, KeyOut, ModelVersionOut, RenameIn, TeamOut
 from server.auth import issue_key, revoke_key, team_keys
 from server.db.models import ApiKey, ModelVersion
 from server.model_versions import import_checkpoint
@@ -88,6 +88,15 @@ def upload_model(session: SessionDep, team: TeamDep, storage: StorageDep, settin
 @router.get("/models/{model_id}", response_model=ModelVersionOut, tags=["models"])
 def get_model(model_id: int, session: SessionDep, team: TeamDep) -> ModelVersion:
     return owned(session, ModelVersion, model_id, team)
+
+
+@router.patch("/models/{model_id}", response_model=ModelVersionOut, tags=["models"])
+def rename_model(model_id: int, body: RenameIn, session: SessionDep, team: TeamDep) -> ModelVersion:
+    """Rename a model; its runs and the jobs that use it name it by id."""
+    model = owned(session, ModelVersion, model_id, team)
+    model.name = body.name
+    session.commit()
+    return model
 
 
 @router.get("/models/{model_id}/checkpoint", tags=["models"], response_class=Response)
