@@ -149,3 +149,5 @@ def test_clips_are_found_by_name(api_client: TestClient, auth_headers: dict, tin
     assert found("QSEARCH") == [ids["qsearch%B"], ids["QSearch_A"]]  # any case, newest first
     assert found("h_") == [ids["QSearch_A"]] and found("h%") == [ids["qsearch%B"]]  # LIKE's wildcards are literal
     assert found("qsearch-none") == []
+    named = api_client.get("/v1/clips", headers=auth_headers, params={"clip_id": [ids["QSearch_A"], 10**9]})
+    assert [c["id"] for c in named.json()] == [ids["QSearch_A"]]  # only those named, of the team's

@@ -102,6 +102,9 @@ def test_runs_api_exports_and_evaluate_job(client: TestClient, make_team, run_jo
                  f"/v1/runs/export?run_id={run_id}"):
         assert api_client.get(path, headers=other).status_code == 404
     assert api_client.get("/v1/runs", headers=other).json() == []
+    assert api_client.get("/v1/runs", headers=other, params={"run_id": run_id}).json() == []  # named, still the team's
+    named = api_client.get("/v1/runs", headers=auth_headers, params={"run_id": [run_id, 10**9]}).json()
+    assert [r["id"] for r in named] == [run_id]
     from server.db.models import TrackRun
     from server.db.session import session_scope
 

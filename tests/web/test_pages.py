@@ -324,13 +324,18 @@ def test_another_team_sees_nothing(browser: object, service: Service, clip: dict
 
 
 def test_a_long_list_pages_and_its_zip_holds_every_page(browser: object, service: Service) -> None:
-    from server.db.models import TrackRun
+    from server.db.models import Clip, TrackRun
     from server.db.session import session_scope
 
     with api(service, service.other_key) as client:
         team_id = client.get("/v1/team").json()["id"]
     with session_scope() as session:
-        session.add_all(TrackRun(team_id=team_id, source="upload", config={}) for _ in range(1001))
+        clips = [Clip(team_id=team_id, name=f"drive {i:04d}", source_kind="video", status="ready") for i in range(1001)]
+        session.add_all(clips)
+        session.flush()
+        oldest = clips[0].id  # older than the newest 1000, which the pickers list
+        session.add_all(TrackRun(team_id=team_id, source="upload", config={}) for _ in range(1000))
+        session.add(TrackRun(team_id=team_id, clip_id=oldest, source="upload", config={}))
     page = open_page(browser, service, service.other_key)
     page.goto("/web/runs.html")
     pager = page.get_by_test_id("pager")
@@ -349,8 +354,17 @@ def test_a_long_list_pages_and_its_zip_holds_every_page(browser: object, service
         page.get_by_role("button", name="Tracks (MOT zip)").click()
     with zipfile.ZipFile(download.value.path()) as archive:
         assert len(json.loads(archive.read("runs.json"))) == 1001
+
+    page.goto(f"/web/runs.html?clip={oldest}")  # a link to an old clip's runs keeps its filter
+    page.locator("tr[data-run]").first.wait_for()
+    assert page.get_by_label("Clip").input_value() == str(oldest) and page.locator("tr[data-run]").count() == 1
+    page.goto(f"/web/jobs.html?kind=probe&clip_id={oldest}")  # and the job form still picks it
+    picker = page.get_by_test_id("new-job").get_by_label("clip_id")
+    picker.wait_for()
+    assert picker.evaluate("s => [...s.selectedOptions].map(o => Number(o.value))") == [oldest]
     with session_scope() as session:
         session.query(TrackRun).filter(TrackRun.team_id == team_id).delete()
+        session.query(Clip).filter(Clip.team_id == team_id).delete()
 
 
 def test_clips_are_found_by_name_and_picked_by_a_find_box(browser: object, service: Service, clip: dict) -> None:

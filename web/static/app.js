@@ -76,6 +76,17 @@ export function pager(items, what, limit, offset, go, note = "") {
 // List endpoints may answer a bare list or a page object; the pages only need the rows.
 export const rows = (resp) => (Array.isArray(resp) ? resp : resp?.items ?? resp?.results ?? []);
 
+// The team's newest rows of a list (`/v1/clips`, `/v1/runs`) and, beyond them, those `ids` name (`key`
+// repeated): a link to an old clip or run, found by a search or on a later page, still finds it in a picker.
+export async function newestAnd(path, key, ids) {
+  const newest = rows(await api(`${path}?limit=${LIST_LIMIT}`));
+  const have = new Set(newest.map((r) => r.id));
+  const missing = [...new Set(ids.map(Number))].filter((i) => Number.isInteger(i) && !have.has(i)).slice(0, LIST_LIMIT);
+  if (!missing.length) return newest;
+  const named = rows(await api(`${path}?limit=${LIST_LIMIT}&${missing.map((i) => `${key}=${i}`).join("&")}`));
+  return [...newest, ...named].sort((a, b) => b.id - a.id);
+}
+
 // The team's models, newest first (the models page and the stream page's choice).
 export const teamModels = async () => rows(await api("/v1/models")).sort((a, b) => b.id - a.id);
 

@@ -4,7 +4,7 @@
 // (`jobs.html?kind=track&clip_id=3`, or `jobs.html?from=J`: job J's kind and parameters, to run it again).
 // A kind that works on one clip takes several: one job each, with the same parameters (POST /v1/jobs/batch).
 // A train job's labels are chosen per clip among that clip's pseudo-label jobs.
-import { api, el, rows, showError, teamModels, when, LIST_LIMIT } from "/web/app.js";
+import { api, el, newestAnd, rows, showError, teamModels, when } from "/web/app.js";
 
 // Parameters that take the id of one of the team's rows, and which list they come from.
 const PICKS = { clip_id: "clips", clip_ids: "clips", run_id: "runs", run_ids: "runs", model_version_id: "models",
@@ -19,9 +19,11 @@ function unwrap(spec) {
   return options.length === 1 ? { ...spec, ...options[0], nullable: true } : spec;
 }
 
-async function choices() {
-  const [clips, runs, models, labels] = await Promise.all([api(`/v1/clips?limit=${LIST_LIMIT}`),
-    api(`/v1/runs?limit=${LIST_LIMIT}`), teamModels(),
+// The team's rows a parameter may pick, with those the preset names however old they are.
+async function choices(preset) {
+  const named = (what) => Object.keys(PICKS).filter((name) => PICKS[name] === what).flatMap((name) => list(preset.get(name)));
+  const [clips, runs, models, labels] = await Promise.all([newestAnd("/v1/clips", "clip_id", named("clips")),
+    newestAnd("/v1/runs", "run_id", named("runs")), teamModels(),
     api("/v1/jobs?kind=pseudolabel&state=succeeded&limit=1000")]);
   const labelJobs = new Map();
   for (const j of rows(labels)) {
@@ -29,8 +31,8 @@ async function choices() {
     labelJobs.set(j.clip_id, [...(labelJobs.get(j.clip_id) ?? []), [j.id, text]]);
   }
   return {
-    clips: rows(clips).map((c) => [c.id, `${c.id} · ${c.name} (${c.num_frames} frames)`]),
-    runs: rows(runs).map((r) => [r.id, `${r.id} · ${r.source}${r.clip_id != null ? ` of clip ${r.clip_id}` : ""}`]),
+    clips: clips.map((c) => [c.id, `${c.id} · ${c.name} (${c.num_frames} frames)`]),
+    runs: runs.map((r) => [r.id, `${r.id} · ${r.source}${r.clip_id != null ? ` of clip ${r.clip_id}` : ""}`]),
     models: models.map((m) => [m.id, `${m.id} · ${m.name}`]),
     labelJobs,
   };
@@ -181,9 +183,9 @@ async function submitJobs(kind, params, message, onSubmitted) {
 // The panel: a kind (of `kinds`, GET /v1/jobs/kinds), its parameters, and Submit, which opens the new job's
 // page (or, for several clips, lists the new jobs and calls `onSubmitted`).
 export async function newJobPanel(query, kinds, onSubmitted) {
-  const [picks, earlier] = await Promise.all([choices(),
-    query.get("from") ? api(`/v1/jobs/${query.get("from")}`) : null]);
+  const earlier = query.get("from") ? await api(`/v1/jobs/${query.get("from")}`) : null;
   const preset = earlier ? new Map(Object.entries(earlier.params)) : query;
+  const picks = await choices(preset);
   const wanted = earlier ? earlier.kind : query.get("kind");
   const kind = el("select", { "aria-label": "Job kind", "data-testid": "job-kind" },
     [...kinds].sort((a, b) => rank(a.kind) - rank(b.kind)).map((k) => option(k.kind, k.kind, k.kind === wanted)));

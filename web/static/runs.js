@@ -1,8 +1,8 @@
 // Runs: the team's tracking runs with their headline metrics, narrowed to a clip or a model
 // (`runs.html?model=N&clip=C`) and a page at a time (`&offset=`), the listed runs scored together, every
 // run of the filters' tracks in one zip, and deletion.
-import { api, deleteButton, download, el, pageOffset, pager, param, rows, setQuery, shell, showError, teamModels, when,
-  LIST_LIMIT } from "/web/app.js";
+import { api, deleteButton, download, el, newestAnd, pageOffset, pager, param, rows, setQuery, shell, showError, teamModels,
+  when, LIST_LIMIT } from "/web/app.js";
 import { headline } from "/web/metrics.js";
 
 function runTable(runs, onDeleted, narrowed) {
@@ -31,8 +31,8 @@ function filter(label, name, choices) {
 }
 
 shell("runs", async (main) => {
-  const [clips, models] = await Promise.all([api(`/v1/clips?limit=${LIST_LIMIT}`), teamModels()]);
-  const filters = [filter("Clip", "clip", rows(clips).map((c) => [c.id, `${c.id} · ${c.name}`])),
+  const [clips, models] = await Promise.all([newestAnd("/v1/clips", "clip_id", [param("clip")].filter(Boolean)), teamModels()]);
+  const filters = [filter("Clip", "clip", clips.map((c) => [c.id, `${c.id} · ${c.name}`])),
     filter("Model", "model", models.map((m) => [m.id, `${m.id} · ${m.name}`]))];
   const list = el("div", {}, el("div", { class: "empty" }, "Loading…"));
   const message = el("div");

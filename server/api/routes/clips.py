@@ -75,9 +75,12 @@ def upload_clip(session: SessionDep, team: TeamDep, storage: StorageDep, setting
 def list_clips(session: SessionDep, team: TeamDep,
                q: Annotated[str | None, Query(max_length=200,
                                               description="only clips whose name holds this, in any case")] = None,
+               clip_id: Annotated[list[int] | None, Query(max_length=1000, description="only these clips (repeated)")] = None,
                limit: Annotated[int, Query(ge=1, le=1000)] = 100,
                offset: Annotated[int, Query(ge=0)] = 0) -> list[ClipOut]:
     query = select(Clip).where(Clip.team_id == team.id)
+    if clip_id:
+        query = query.where(Clip.id.in_(clip_id))
     if q:
         literal = re.sub(r"([%_\\])", r"\\\1", q)  # LIKE's wildcards in the name searched are themselves
         query = query.where(Clip.name.ilike(f"%{literal}%", escape="\\"))

@@ -38,9 +38,14 @@ def _team_runs(team: Team, clip_id: int | None, model_version_id: int | None) ->
 
 @router.get("", response_model=list[RunOut])
 def list_runs(session: SessionDep, team: TeamDep, clip_id: int | None = None, model_version_id: int | None = None,
+              run_id: Annotated[list[int] | None, Query(max_length=MAX_LISTED_RUNS,
+                                                        description="only these runs (repeated)")] = None,
               limit: Annotated[int, Query(ge=1, le=MAX_LISTED_RUNS)] = 100,
               offset: Annotated[int, Query(ge=0)] = 0) -> list[TrackRun]:
-    return list(session.scalars(_team_runs(team, clip_id, model_version_id).limit(limit).offset(offset)))
+    query = _team_runs(team, clip_id, model_version_id)
+    if run_id:
+        query = query.where(TrackRun.id.in_(run_id))
+    return list(session.scalars(query.limit(limit).offset(offset)))
 
 
 def _track_file(session: Session, run_id: int, format: TrackFormat, frame_from: int | None = None,
