@@ -6,10 +6,11 @@ Annotations keep 0-based frames and x1 y1 x2 y2 boxes whatever format they came 
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
-from sqlalchemy import delete, select
+from sqlalchemy import ColumnElement, delete, select
 from sqlalchemy.orm import Session
 
 from model.formats import kitti, mot
@@ -28,6 +29,12 @@ KNOWN_CLASSES = tuple(dict.fromkeys(kitti.KITTI_CLASSES + tuple(mot.MOT_CLASSES.
 
 def clip_prefix(clip_id: int) -> str:
     return f"clips/{clip_id}/"
+
+
+def name_holds(text: str) -> ColumnElement[bool]:
+    """Clips whose name holds `text`, in any case: LIKE's wildcards in it match only themselves."""
+    literal = re.sub(r"([%_\\])", r"\\\1", text)
+    return Clip.name.ilike(f"%{literal}%", escape="\\")
 
 
 def frame_ext(clip: Clip) -> str:

@@ -1,15 +1,32 @@
-"""`p3dtrack clip add|list|export`: ingest local files straight into the service's database and storage."""
+"""`p3dtrack clip add|list|rename|export`: ingest local files straight into the service's database and storage."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+if TYPE_CHECKING:
+    from sqlalchemy.orm import Session
+
+    from server.db.models import Team
+
+
+def _team(session: Session, name: str) -> Team:
+    """The team named `name`, or a usage error naming --team."""
+    from sqlalchemy import select
+
+    from server.db.models import Team
+
+    found = session.scalar(select(Team).where(Team.name == name))
+    if found is None:
+        raise typer.BadParameter(f"no team named {name!r}", param_hint="--team")
+    return found
+
 
 def register(app: typer.Typer) -> None:
-    clip = typer.Typer(help="Clips: add local videos and sequences, list, export.", no_args_is_help=True)
+    clip = typer.Typer(help="Clips: add local videos and sequences, list, rename, export.", no_args_is_help=True)
 
     @clip.command()
     def add(path: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="Video or zip (images, KITTI, MOT).")],
@@ -20,21 +37,17 @@ def register(app: typer.Typer) -> None:
         """Validate and store a clip, with a progress bar over its frames; prints the new clip id."""
         import tempfile
 
-        from sqlalchemy import select
         from tqdm import tqdm
 
         from model.formats.errors import FormatError
         from server.config import get_settings
-        from server.db.models import Team
         from server.db.session import new_session
         from server.ingest import stage_upload, store_clip
         from server.storage import get_storage
 
         settings = get_settings()
         with new_session() as session, tempfile.TemporaryDirectory(prefix="p3d-add-") as tmp:
-            owner = session.scalar(select(Team).where(Team.name == team))
-            if owner is None:
-                raise typer.BadParameter(f"no team named {team!r}", param_hint="--team")
+            owner = _team(session, team)
             try:
                 typer.echo(f"decoding and checking {path.name} ...", err=True)
                 staged = stage_upload(path, path.name, Path(tmp), settings, sequence, fps)
@@ -47,18 +60,42 @@ def register(app: typer.Typer) -> None:
             typer.echo(stored.id)
 
     @clip.command("list")
-    def list_clips(team: Annotated[str, typer.Option(help="Team name.")]) -> None:
+    def list_clips(team: Annotated[str, typer.Option(help="Team name.")],
+                   find: Annotated[str | None, typer.Option(help="Only clips whose name holds this, in any case.")] = None,
+                   ) -> None:
         """The team's clips: id, name, kind, frames, size."""
         from sqlalchemy import select
 
-        from server.db.models import Clip, Team
+        from server.clips import name_holds
+        from server.db.models import Clip
         from server.db.session import session_scope
 
         with session_scope() as session:
-            rows = session.scalars(select(Clip).join(Team, Team.id == Clip.team_id).where(Team.name == team)
-                                   .order_by(Clip.id)).all()
-            for row in rows:
+            query = select(Clip).where(Clip.team_id == _team(session, team).id)
+            for row in session.scalars((query.where(name_holds(find)) if find else query).order_by(Clip.id)):
                 typer.echo(f"{row.id}\t{row.name}\t{row.source_kind}\t{row.num_frames} frames\t{row.width}x{row.height}")
+
+    @clip.command()
+    def rename(clip_id: Annotated[int, typer.Argument(help="Clip id.")],
+               name: Annotated[str, typer.Argument(help="Its new name.")],
+               team: Annotated[str, typer.Option(help="Owning team's name.")]) -> None:
+        """Rename a clip (as PATCH /v1/clips/{id}); its jobs and runs name it by id."""
+        from pydantic import ValidationError
+
+        from server.api.schemas import RenameIn
+        from server.db.models import Clip
+        from server.db.session import session_scope
+
+        try:
+            wanted = RenameIn(name=name).name
+        except ValidationError as error:
+            raise typer.BadParameter(error.errors()[0]["msg"], param_hint="NAME") from None
+        with session_scope() as session:
+            row = session.get(Clip, clip_id)
+            if row is None or row.team_id != _team(session, team).id:
+                raise typer.BadParameter(f"team {team!r} has no clip {clip_id}", param_hint="CLIP_ID")
+            row.name = wanted
+        typer.echo(f"{clip_id}\t{wanted}")
 
     @clip.command()
     def export(clip_id: Annotated[int, typer.Argument(help="Clip id.")],

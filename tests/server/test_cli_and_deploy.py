@@ -73,6 +73,14 @@ def test_clip_add_list_export(configure: Callable, tiny_kitti: Callable, zip_dir
     added = _invoke("clip", "add", str(archive), "--team", "cli", "--name", "drive")
     clip_id = added.stdout.strip().splitlines()[-1]
     assert "drive\tkitti\t3 frames\t96x64" in _invoke("clip", "list", "--team", "cli").output
+    assert _invoke("clip", "rename", clip_id, "  Harbour drive ", "--team", "cli").stdout.strip() == f"{clip_id}\tHarbour drive"
+    assert _invoke("clip", "list", "--team", "cli", "--find", "HARBOUR").stdout.startswith(f"{clip_id}\tHarbour drive\t")
+    assert _invoke("clip", "list", "--team", "cli", "--find", "harbour_").stdout == ""  # _ is no wildcard
+    assert "no team named 'nobody'" in _invoke("clip", "list", "--team", "nobody", ok=False).output
+    _invoke("team", "create", "cli-other")
+    assert f"team 'cli-other' has no clip {clip_id}" in " ".join(
+        _invoke("clip", "rename", clip_id, "x", "--team", "cli-other", ok=False).output.split())
+    assert "at least 1 character" in _invoke("clip", "rename", clip_id, "   ", "--team", "cli", ok=False).output
     split = Path(_invoke("clip", "export", clip_id, "--out", str(tmp_path / "out")).stdout.strip())
     assert len(kitti.load_sequence(split, "0000").labels) == 3
     (tmp_path / "bad.mp4").write_bytes(b"not a video")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import tempfile
 import zipfile
@@ -82,8 +81,7 @@ def list_clips(session: SessionDep, team: TeamDep,
     if clip_id:
         query = query.where(Clip.id.in_(clip_id))
     if q:
-        literal = re.sub(r"([%_\\])", r"\\\1", q)  # LIKE's wildcards in the name searched are themselves
-        query = query.where(Clip.name.ilike(f"%{literal}%", escape="\\"))
+        query = query.where(clips.name_holds(q))
     rows = session.scalars(query.order_by(Clip.id.desc()).limit(limit).offset(offset)).all()
     return [clip_out(session, c) for c in rows]
 
