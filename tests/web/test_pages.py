@@ -163,6 +163,9 @@ def test_job_page_shows_live_progress(browser: object, service: Service, clip: d
     stages.first.wait_for()
     assert stages.count() == 2 and f"reading frame {FRAMES}/{FRAMES}" in stages.nth(1).inner_text()
     assert page.get_by_test_id("stage-duration").nth(1).inner_text().endswith(" s")  # 0.4 s a frame
+    page.goto(f"/web/clip.html?id={clip['id']}")  # the clip lists its jobs
+    page.get_by_test_id("clip-job-list").locator("li", has_text=f"Job {job.json()['id']} probe").locator(
+        ".badge.succeeded").wait_for()
 
 
 def test_jobs_page_builds_its_form_from_each_kinds_schema_and_submits(browser: object, service: Service,

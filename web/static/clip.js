@@ -150,6 +150,9 @@ async function runBoxes(runId, numFrames) {
   return rows(await api(`/v1/runs/${runId}/tracks?frame_from=0&frame_to=${numFrames - 1}`)).map(normalise);
 }
 
+// The clip's latest jobs listed beside it (its pseudo-labels, tracks): enough to see where it stands.
+const CLIP_JOBS = 10;
+
 shell("clips", async (main) => {
   const id = Number(param("id"));
   const clip = await api(`/v1/clips/${id}`);
@@ -157,6 +160,7 @@ shell("clips", async (main) => {
   const named = (name) => { title.textContent = name; document.title = `${name} · P3DTrack`; };
   named(clip.name);
   const runs = rows(await api(`/v1/runs?clip_id=${id}`).catch(() => [])).filter((r) => r.clip_id === id);
+  const jobs = rows(await api(`/v1/jobs?clip_id=${id}&limit=${CLIP_JOBS}`));
   const gt = rows(await api(`/v1/clips/${id}/annotations`)).map(normalise);
 
   const canvas = el("canvas", { "data-testid": "frame-canvas" });
@@ -221,6 +225,9 @@ shell("clips", async (main) => {
           el("dt", {}, "Created"), el("dd", {}, when(clip.created_at))),
         el("h2", { style: "margin-top:16px" }, "Jobs"),
         clipJobLinks([clip.id], "one"),
+        jobs.length ? el("ul", { "data-testid": "clip-job-list" }, jobs.map((j) => el("li", {},
+          el("a", { href: `/web/job.html?id=${j.id}` }, `Job ${j.id}`), ` ${j.kind} `, badge(j.state), " ",
+          el("span", { class: "muted" }, when(j.created_at))))) : "",
         el("h2", { style: "margin-top:16px" }, "3D"), viewerButtons,
         el("h2", { style: "margin-top:16px" }, "Runs"),
         runs.length ? el("ul", { "data-testid": "clip-runs" }, runs.map((r) => {
