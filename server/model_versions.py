@@ -1,11 +1,12 @@
 """Trained models as rows and checkpoints: one way in, whether a `train` job made the checkpoint or a user brings one.
 
-The checkpoint is stored under `models/{id}/checkpoint.pt`; a file that `load_model` cannot read is
-refused before anything is stored.
+The checkpoint is stored under `models/{id}/checkpoint.pt`, its training log (when one was kept) under
+`models/{id}/log.jsonl`; a file that `load_model` cannot read is refused before anything is stored.
 """
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -36,14 +37,29 @@ def register_model(session: Session, storage: Storage, team_id: int, name: str, 
     version.checkpoint_key = f"models/{version.id}/checkpoint.pt"
     storage.put_file(version.checkpoint_key, checkpoint)
     if log is not None and log.is_file():
-        storage.put_file(f"models/{version.id}/log.jsonl", log)
+        storage.put_file(log_key(version.id), log)
     return version
 
 
+def log_key(model_id: int) -> str:
+    return f"models/{model_id}/log.jsonl"
+
+
+def stored_curves(storage: Storage, key: str, points: int) -> list[dict[str, Any]]:
+    """The training curves of the log stored at `key` (model.train.curves), as plain data; none when no log
+    is kept there (a checkpoint uploaded alone, a job that has not reached its first checkpoint)."""
+    from model.train.curves import read_log, stage_curves
+
+    if not storage.exists(key):
+        return []
+    return [asdict(c) for c in stage_curves(read_log(storage.get_bytes(key).decode()), points)]
+
+
 def import_checkpoint(session: Session, storage: Storage, team_id: int, name: str, checkpoint: Path,
-                      metrics: dict[str, Any] | None = None) -> ModelVersion:
-    """Register a checkpoint trained elsewhere (e.g. `make checkpoint`), after checking that it loads."""
+                      metrics: dict[str, Any] | None = None, log: Path | None = None) -> ModelVersion:
+    """Register a checkpoint trained elsewhere (e.g. `make checkpoint`), after checking that it loads, with
+    its training log when there is one."""
     summary = checkpoint_summary(checkpoint)
     return register_model(session, storage, team_id, name, checkpoint,
                           {"net": summary["net"], "train": summary["train"], "imported": True},
-                          {"steps": summary["steps"], "losses": summary["losses"], **(metrics or {})})
+                          {"steps": summary["steps"], "losses": summary["losses"], **(metrics or {})}, log=log)

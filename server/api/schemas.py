@@ -118,6 +118,19 @@ class JobKindOut(BaseModel):
     params_schema: dict[str, Any]
 
 
+class StageCurvesOut(BaseModel):
+    stage: str
+    steps: list[int] = Field(description="each point's step in the stage (the last of the steps it averages)")
+    series: dict[str, list[float | None]] = Field(description="per logged field (each loss, lr, grad_norm), its "
+                                                              "mean over the point's steps; null where none was finite")
+
+
+class CurvesOut(BaseModel):
+    """Training curves: each stage the training ran, in order, with its losses over its steps."""
+
+    stages: list[StageCurvesOut]
+
+
 class ModelVersionOut(Out):
     id: int
     name: str

@@ -29,18 +29,19 @@ def register(app: typer.Typer) -> None:
         from server.storage import get_storage
 
         extra = json.loads(metrics.read_text()) if metrics is not None else None
+        log = checkpoint.parent / "log.jsonl"  # the training's own, beside the checkpoint it wrote
         try:
             with session_scope() as session:
                 owner = session.scalar(select(Team).where(Team.name == team))
                 if owner is None:
                     raise typer.BadParameter(f"no team named {team!r}", param_hint="--team")
                 version = import_checkpoint(session, get_storage(), owner.id, name, checkpoint,
-                                            {"recipe": extra} if extra else None)
+                                            {"recipe": extra} if extra else None, log=log if log.is_file() else None)
                 version_id = version.id  # register_model flushed: the id is known
         except FormatError as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
-        typer.echo(f"model version {version_id} ({name}) for team {team}")
+        typer.echo(f"model version {version_id} ({name}) for team {team}{', with its training log' if log.is_file() else ''}")
 
     @model.command("list")
     def list_models(team: str = typer.Option(None, "--team", help="only this team's models")) -> None:

@@ -49,6 +49,23 @@ def _submit(team_id: int, params: dict) -> int:
         return job.id
 
 
+def _get(team_id: int, path: str) -> tuple[int, dict]:
+    """GET `path` through the API as the team (a key made for it), without the app's own runner: the tests
+    run each job themselves."""
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.auth import issue_key
+    from server.db.models import Team
+    from server.db.session import session_scope
+
+    with session_scope() as session:
+        key = issue_key(session, session.get(Team, team_id))[1]
+    with TestClient(create_app(run_embedded_worker=False)) as client:
+        response = client.get(path, headers={"Authorization": f"Bearer {key}"})
+    return response.status_code, response.json()
+
+
 def test_train_job_registers_a_loadable_model(stored_clip: tuple[int, int, int], tmp_path: Path) -> None:
     from model.nets import load_model
     from server.db.models import Job, ModelVersion
@@ -58,7 +75,7 @@ def test_train_job_registers_a_loadable_model(stored_clip: tuple[int, int, int],
     from worker.runner import execute_job
 
     assert registry()["train"] is train
-    team_id, clip_id, _ = stored_clip
+    team_id, clip_id, label_job = stored_clip
     job_id = _submit(team_id, {"clip_ids": [clip_id], "net": "tiny", "name": "tiny-run",
                                "stages": ["det", "3drl", "assoc"], "overrides": {"max_steps": 2}})
     assert execute_job(job_id) == "succeeded"
@@ -85,6 +102,13 @@ def test_train_job_registers_a_loadable_model(stored_clip: tuple[int, int, int],
     assert no3d.rep3d is None and no3d.association.gnn is not None
     assert all(v.equal(no3d.state_dict()[k]) for k, v in model.state_dict().items() if k.startswith("backbone."))
 
+    code, curves = _get(team_id, f"/v1/jobs/{job_id}/curves")  # the training curves, the job's and its model's
+    assert code == 200 and [c["stage"] for c in curves["stages"]] == ["det", "3drl", "assoc"]
+    assert all(c["steps"] == [1, 2] and len(c["series"]["total"]) == 2 for c in curves["stages"])
+    assert "3d" in curves["stages"][1]["series"] and _get(team_id, f"/v1/models/{mv.id}/curves") == (200, curves)
+    code, refused = _get(team_id, f"/v1/jobs/{label_job}/curves")
+    assert code == 422 and "only train jobs" in refused["detail"]["error"]
+
 
 def test_retried_train_job_resumes_from_its_checkpoint(stored_clip: tuple[int, int, int], tiny_kitti: tuple[Path, Path],
                                                         tmp_path: Path) -> None:
@@ -104,13 +128,16 @@ def test_retried_train_job_resumes_from_its_checkpoint(stored_clip: tuple[int, i
     storage = get_storage()
     # an attempt that died after the det stage: its checkpoint is where the job keeps it
     train_model([clip], TrainConfig.tiny(stages=("det",), max_steps=2), tmp_path / "died")
-    storage.put_file(train.resume_prefix(job_id) + "checkpoint.pt", tmp_path / "died" / "checkpoint.pt")
+    for name in ("checkpoint.pt", "log.jsonl"):
+        storage.put_file(train.resume_prefix(job_id) + name, tmp_path / "died" / name)
+    code, curves = _get(team_id, f"/v1/jobs/{job_id}/curves")  # as far as it got: its last checkpoint's log
+    assert code == 200 and [(c["stage"], c["steps"]) for c in curves["stages"]] == [("det", [1, 2])]
     assert execute_job(job_id) == "succeeded"
     with session_scope() as session:
         mv = session.scalar(select(ModelVersion).where(ModelVersion.job_id == job_id))
         log_key = f"models/{mv.id}/log.jsonl"
     stages = [json.loads(line)["stage"] for line in storage.get_bytes(log_key).decode().splitlines()]
-    assert stages == ["3drl", "3drl"]
+    assert stages == ["det", "det", "3drl", "3drl"]  # the log goes on where the attempt that died left it
 
 
 def test_bad_training_options_fail_the_job_clearly(stored_clip: tuple[int, int, int]) -> None:

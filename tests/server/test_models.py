@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 
@@ -29,8 +30,11 @@ def test_upload_registers_a_checkpoint_that_track_jobs_can_load(
     assert version["config"]["net"]["channels"] == [4, 8, 16, 16, 32, 32] and version["config"]["imported"]
     got = api_client.get(f"/v1/models/{version['id']}/checkpoint", headers=auth_headers)
     assert got.content == checkpoint.read_bytes()
+    curves = api_client.get(f"/v1/models/{version['id']}/curves", headers=auth_headers)
+    assert curves.status_code == 200 and curves.json() == {"stages": []}  # a checkpoint uploaded alone: no log
     other = {"Authorization": f"Bearer {make_team('other')}"}
     assert api_client.get(f"/v1/models/{version['id']}", headers=other).status_code == 404
+    assert api_client.get(f"/v1/models/{version['id']}/curves", headers=other).status_code == 404
 
 
 def test_a_file_that_is_not_a_checkpoint_is_refused_and_nothing_is_stored(
@@ -52,10 +56,15 @@ def test_cli_import_records_the_recipe_metrics(embedded_env: object, checkpoint:
         create_team(session, "lab")
     metrics = tmp_path / "metrics.json"
     metrics.write_text(json.dumps({"heldout": {"tracking": {"+3d": {"HOTA": 0.5}}}}))
+    trained = tmp_path / "train"  # as `make checkpoint` leaves it: the training's log beside its checkpoint
+    trained.mkdir()
+    shutil.copy(checkpoint, trained / "model.pt")
+    (trained / "log.jsonl").write_text("".join(json.dumps({"stage": "det", "step": s, "total": 3.0 / s}) + "\n"
+                                               for s in (1, 2, 3)))
     runner = CliRunner()
-    result = runner.invoke(app, ["model", "import", str(checkpoint), "--team", "lab", "--name", "kitti-like",
+    result = runner.invoke(app, ["model", "import", str(trained / "model.pt"), "--team", "lab", "--name", "kitti-like",
                                  "--metrics", str(metrics)])
-    assert result.exit_code == 0, result.output
+    assert result.exit_code == 0 and "with its training log" in result.output, result.output
     listed = runner.invoke(app, ["model", "list", "--team", "lab"]).output
     assert "kitti-like" in listed and "7 steps" in listed
     from sqlalchemy import select
@@ -65,6 +74,12 @@ def test_cli_import_records_the_recipe_metrics(embedded_env: object, checkpoint:
     with session_scope() as session:
         row = session.scalar(select(ModelVersion).where(ModelVersion.name == "kitti-like"))
         assert row.metrics["recipe"]["heldout"]["tracking"]["+3d"]["HOTA"] == 0.5
+        model_id = row.id
+    from server.model_versions import log_key, stored_curves
+    from server.storage import get_storage
+
+    assert stored_curves(get_storage(), log_key(model_id), 200) == [
+        {"stage": "det", "steps": [1, 2, 3], "series": {"total": [3.0, 1.5, 1.0]}}]
     bad = runner.invoke(app, ["model", "import", str(metrics), "--team", "lab", "--name", "x"])
     assert bad.exit_code == 2 and "metrics.json" in bad.output
     assert "no team named" in runner.invoke(app, ["model", "import", str(checkpoint), "--team", "nobody",

@@ -507,7 +507,31 @@ def test_models_page_lists_downloads_streams_with_and_deletes_a_model(browser: o
     with page.expect_download() as download:
         row.get_by_test_id("checkpoint").click()
     assert Path(download.value.path()).read_bytes() == path.read_bytes()
+    from server.db.models import Job, ModelVersion
+    from server.db.session import session_scope
+    from server.model_versions import log_key
+    from server.storage import get_storage
+
+    log = [{"stage": stage, "step": step, "total": scale / step, "lr": 1e-3, **({"3d": 2.0 / step} if stage == "3drl" else {})}
+           for stage, scale in (("det", 8.0), ("3drl", 4.0)) for step in range(1, 61)]  # a trained model's log
+    get_storage().put_bytes(log_key(model_id), "".join(json.dumps(r) + "\n" for r in log).encode())
+    row.get_by_role("button", name="Curves").click()
+    curves = page.locator(f"tr[data-curves='{model_id}'] [data-testid=curve]")
+    curves.nth(1).wait_for()
+    assert [curves.nth(i).get_attribute("data-stage") for i in range(2)] == ["det", "3drl"]
+    assert curves.nth(1).locator("path[data-series]").count() == 2  # total and 3d; lr is no loss
+    assert "det · 60 steps" in curves.nth(0).inner_text() and "total 0.13" in curves.nth(0).inner_text()
     keep(page, "models")
+    with session_scope() as session:  # the train job that made it shows the same curves
+        job = Job(team_id=session.get(ModelVersion, model_id).team_id, kind="train", state="succeeded",
+                  params={"clip_ids": []}, result={"model_version_id": model_id})
+        session.add(job)
+        session.flush()
+        job_id = job.id
+    page.goto(f"/web/job.html?id={job_id}")
+    page.get_by_test_id("training-curves").locator("[data-testid=curve]").nth(1).wait_for()
+    keep(page, "job-train-curves")
+    page.goto("/web/models.html")
     row.get_by_role("link", name="Stream").click()
     page.wait_for_url(f"**/web/stream.html?model={model_id}")
     page.locator(f"[data-testid=model-version] option[value='{model_id}']").wait_for(state="attached")

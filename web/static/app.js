@@ -144,6 +144,14 @@ export const fmt = (v, digits = 3) =>
   v == null || Number.isNaN(v) ? "—" : typeof v === "number" ? (Number.isInteger(v) ? String(v) : v.toFixed(digits)) : String(v);
 export const param = (name) => new URLSearchParams(location.search).get(name);
 
+// An SVG element, as `el` makes HTML ones (the charts).
+export function svg(tag, attrs, ...children) {
+  const node = document.createElementNS("http://www.w3.org/2000/svg", tag);
+  for (const [k, v] of Object.entries(attrs)) node.setAttribute(k, v);
+  node.append(...children);
+  return node;
+}
+
 export function progressBar(fraction, state = "") {
   const pct = Math.round(Math.max(0, Math.min(1, fraction || 0)) * 100);
   return el("div", { class: `progress ${state}`, role: "progressbar", "aria-valuenow": pct, title: `${pct}%` },

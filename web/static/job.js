@@ -1,6 +1,7 @@
 // One job: live progress over server-sent events, the stages it went through, its error, result (runs scored
-// together as a table) and cancel.
-import { api, badge, el, param, progressBar, shell, streamEvents, when } from "/web/app.js";
+// together as a table), a train job's training curves (refreshed as it trains) and cancel.
+import { api, badge, el, param, progressBar, shell, showError, streamEvents, when } from "/web/app.js";
+import { curvesPanel } from "/web/curves.js";
 import { FINAL, cancelButton } from "/web/job-actions.js";
 import { metricsPanels } from "/web/metrics.js";
 
@@ -45,10 +46,22 @@ function stageList(job) {
   }));
 }
 
+// How often a training job's curves are fetched again while it runs.
+const CURVES_EVERY_MS = 10_000;
+
 shell("jobs", async (main) => {
   const id = Number(param("id"));
   const view = el("div");
+  let curves = null;
+  let curvesAt = 0;
   const render = (job) => {
+    if (job.kind === "train") {
+      curves ??= curvesPanel(`/v1/jobs/${id}/curves`);
+      if (FINAL.has(job.state) || Date.now() - curvesAt > CURVES_EVERY_MS) {
+        curvesAt = Date.now();
+        curves.refresh().catch((e) => showError(curves, e));
+      }
+    }
     document.title = `Job ${job.id} (${job.state}) · P3DTrack`;
     const links = resultLinks(job.result);
     view.replaceChildren(
@@ -62,6 +75,7 @@ shell("jobs", async (main) => {
         progressBar(job.progress, job.state),
         job.error ? el("div", { style: "margin-top:14px" }, el("div", { class: "error", "data-testid": "job-error" }, job.error)) : null),
       ...scoredTogether(job.result),
+      curves,
       el("div", { class: "row" },
         el("div", { class: "panel grow" }, el("h2", {}, "Stages"), stageList(job)),
         el("div", { class: "panel", style: "width:380px" }, el("h2", {}, "Details"),

@@ -1,6 +1,6 @@
 // Metrics of a run, whatever their nesting: every dict of per-sequence dicts becomes a table (and a bar
 // chart of its headline columns), every flat dict of numbers a one-row table.
-import { el } from "/web/app.js";
+import { el, svg } from "/web/app.js";
 
 const PERCENT = new Set(["HOTA", "DetA", "AssA", "LocA", "DetRe", "DetPr", "AssRe", "AssPr", "MOTA", "MOTP", "IDF1",
   "IDP", "IDR", "delta1", "delta2", "delta3"]);
@@ -37,14 +37,6 @@ function table({ rows }) {
     el("tbody", {}, names.map((n) => el("tr", {}, el("td", { class: n === "COMBINED" ? "mono" : null },
       n === "COMBINED" ? el("strong", {}, n) : n), columns.map((c) => el("td", { class: "num" }, show(c, rows[n][c])))))));
 }
-
-const SVG = "http://www.w3.org/2000/svg";
-const svg = (tag, attrs, ...children) => {
-  const node = document.createElementNS(SVG, tag);
-  for (const [k, v] of Object.entries(attrs)) node.setAttribute(k, v);
-  node.append(...children);
-  return node;
-};
 
 // Grouped bars, one group per sequence, for the headline ratio columns the table has.
 function chart({ rows }) {

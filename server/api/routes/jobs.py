@@ -15,10 +15,11 @@ from pydantic import ValidationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.api.deps import PARAM_ROWS, SessionDep, TeamDep, named_ids, owned
-from server.api.schemas import JobBatchIn, JobCancelIn, JobIn, JobKindOut, JobOut
+from server.api.deps import PARAM_ROWS, SessionDep, StorageDep, TeamDep, named_ids, owned
+from server.api.schemas import CurvesOut, JobBatchIn, JobCancelIn, JobIn, JobKindOut, JobOut
 from server.db.models import JOB_FINAL_STATES, JOB_STATES, Job, Team, utcnow
 from server.db.session import new_session
+from server.model_versions import log_key, stored_curves
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 JobState = Literal[JOB_STATES]  # type: ignore[valid-type]
@@ -152,6 +153,23 @@ def cancel_jobs(body: JobCancelIn, session: SessionDep, team: TeamDep) -> list[J
     """Cancel several jobs at once (a batch submitted with the wrong model); all are the team's or none is
     cancelled (404)."""
     return _cancel(session, team, body.job_ids)
+
+
+@router.get("/{job_id}/curves", response_model=CurvesOut)
+def job_curves(job_id: int, session: SessionDep, team: TeamDep, storage: StorageDep,
+               points: Annotated[int, Query(ge=2, le=2000)] = 200) -> CurvesOut:
+    """A train job's training curves while it trains (its log as of its last checkpoint: every
+    `checkpoint_every` steps and at each stage's end), then its model's."""
+    from worker.jobs.train import resume_prefix
+
+    job = owned(session, Job, job_id, team)
+    if job.kind != "train":
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                            {"error": f"job {job_id} is a {job.kind} job: only train jobs have training curves",
+                             "field": "job_id"})
+    model_id = (job.result or {}).get("model_version_id")
+    key = log_key(model_id) if model_id is not None else resume_prefix(job_id) + "log.jsonl"
+    return CurvesOut(stages=stored_curves(storage, key, points))
 
 
 def _snapshot(job_id: int) -> dict | None:

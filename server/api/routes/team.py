@@ -6,7 +6,7 @@ import tempfile
 from pathlib import Path
 from typing import Annotated
 
-from fastapi import APIRouter, File, Form, HTTPException, UploadFile, status
+from fastapi import APIRouter, File, Form, HTTPException, Query, UploadFile, status
 from fastapi.responses import Response
 from sqlalchemy import select
 
@@ -21,10 +21,10 @@ from server.api.deps import (
     owned,
     refuse_while_used,
 )
-from server.api.schemas import KeyIn, KeyInfoOut, KeyOut, ModelVersionOut, RenameIn, TeamOut
+from server.api.schemas import CurvesOut, KeyIn, KeyInfoOut, KeyOut, ModelVersionOut, RenameIn, TeamOut
 from server.auth import issue_key, revoke_key, team_keys
 from server.db.models import ApiKey, ModelVersion
-from server.model_versions import import_checkpoint
+from server.model_versions import import_checkpoint, log_key, stored_curves
 
 router = APIRouter(prefix="/v1", tags=["team"])
 
@@ -97,6 +97,14 @@ def rename_model(model_id: int, body: RenameIn, session: SessionDep, team: TeamD
     model.name = body.name
     session.commit()
     return model
+
+
+@router.get("/models/{model_id}/curves", response_model=CurvesOut, tags=["models"])
+def model_curves(model_id: int, session: SessionDep, team: TeamDep, storage: StorageDep,
+                 points: Annotated[int, Query(ge=2, le=2000)] = 200) -> CurvesOut:
+    """The model's training curves, from the log its training kept (none for a checkpoint uploaded alone)."""
+    owned(session, ModelVersion, model_id, team)
+    return CurvesOut(stages=stored_curves(storage, log_key(model_id), points))
 
 
 @router.get("/models/{model_id}/checkpoint", tags=["models"], response_class=Response)
