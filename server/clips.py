@@ -103,10 +103,11 @@ def annotation_from_kitti(obj: kitti.KittiObject) -> Annotation:
                       rotation_y=obj.rotation_y if has_3d else None)
 
 
-def annotation_from_mot(row: mot.MotRow) -> Annotation:
-    """MOT rows are 1-based with x y w h boxes; a gt row without a class column is a pedestrian."""
+def annotation_from_mot(row: mot.MotRow, class_names: dict[int, str] = mot.MOT_CLASSES) -> Annotation:
+    """MOT rows are 1-based with x y w h boxes; class ids name MOT17's classes, or those `class_names` gives
+    (CVAT's labels.txt); a gt row without a class column is a pedestrian."""
     x1, y1, x2, y2 = row.box
-    return Annotation(frame=row.frame - 1, track_id=row.track_id, cls=mot.MOT_CLASSES.get(row.cls, "Pedestrian"),
+    return Annotation(frame=row.frame - 1, track_id=row.track_id, cls=class_names.get(row.cls, "Pedestrian"),
                       x1=x1, y1=y1, x2=x2, y2=y2, score=row.conf,
                       visibility=row.visibility if row.visibility >= 0 else None)
 

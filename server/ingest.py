@@ -164,27 +164,63 @@ def stage_kitti(root: Path, filename: str, settings: Settings, sequence: str | N
                       meta={"original_name": filename, "sequence": sequence})
 
 
+def _cvat_labels(gt: Path) -> dict[int, str] | None:
+    """The class names of CVAT's labels.txt beside `gt` (its MOT 1.1 export), as the service's class names
+    (any case); None without one: the ids are MOT17's."""
+    path = gt.parent / "labels.txt"
+    if not path.is_file():
+        return None
+    known = {c.lower(): c for c in clips.KNOWN_CLASSES}
+    names = mot.read_labels(path)
+    for lineno, name in names.items():
+        if name.lower() not in known:
+            raise FormatError(path, f"unknown class {name!r} (known: {', '.join(clips.KNOWN_CLASSES)})", lineno, "name")
+    return {i: known[name.lower()] for i, name in names.items()}
+
+
 def _mot_annotations(path: Path, rows: list[mot.MotRow]) -> list[Annotation]:
-    """MOT rows to annotations; class ids are checked here (the reader keeps any integer)."""
+    """MOT rows to annotations; class ids, MOT17's or the lines of CVAT's labels.txt beside the file, are
+    checked here (the reader keeps any integer)."""
+    labels = _cvat_labels(path)
+    names = mot.MOT_CLASSES if labels is None else labels
+    known = f"1..{max(names)}{', the lines of labels.txt' if labels else ''}"
     linenos = [i for i, line in enumerate(path.read_text().splitlines(), start=1) if line.strip()]
     for lineno, row in zip(linenos, rows):
-        if row.cls != -1 and row.cls not in mot.MOT_CLASSES:
-            raise FormatError(path, f"unknown class id {row.cls} (known: 1..{max(mot.MOT_CLASSES)})", lineno, "cls")
-    return [clips.annotation_from_mot(r) for r in rows]
+        if row.cls != -1 and row.cls not in names:
+            raise FormatError(path, f"unknown class id {row.cls} (known: {known})", lineno, "cls")
+    return [clips.annotation_from_mot(r, names) for r in rows]
+
+
+def _find_gt(root: Path) -> Path | None:
+    """A MOT zip's gt.txt: `gt/gt.txt` (MOTChallenge's and CVAT's layout) or a bare `gt.txt`."""
+    return next(iter(sorted(root.rglob("gt/gt.txt")) or sorted(root.rglob("gt.txt"))), None)
 
 
 def stage_mot(root: Path, filename: str, settings: Settings) -> StagedClip:
-    seq_dir = root if (root / "seqinfo.ini").is_file() else next((p.parent for p in root.rglob("seqinfo.ini")), root)
-    seq = mot.load_sequence(seq_dir)
+    """A MOTChallenge sequence (seqinfo.ini, img1/, gt/gt.txt) or CVAT's MOT 1.1 export with its images
+    (img1/, gt/gt.txt, gt/labels.txt; no seqinfo.ini, so 10 fps unless the upload says)."""
+    info = next(iter(sorted(root.rglob("seqinfo.ini"))), None)
+    if info is None:
+        gt = _find_gt(root)
+        seq_dir = gt.parent.parent if gt.parent.name == "gt" else gt.parent
+        images = sorted((p for p in (seq_dir / "img1").glob("*") if p.suffix.lower() in IMAGE_SUFFIXES), key=_natural)
+        if not images:
+            raise FormatError(filename, f"{(seq_dir / 'img1').relative_to(root).as_posix()}/ holds no images (a MOT "
+                              "sequence without seqinfo.ini, as CVAT exports one, keeps its frames there)", None, "img1")
+        paths, ext, width, height = _stage_frames(images, [f"img1/{p.name}" for p in images], settings)
+        annotations = _mot_annotations(gt, mot.read_gt(gt, len(images), (width, height)))
+        return StagedClip(Path(filename).stem, "mot", paths, ext, width, height, 10.0, annotations=annotations,
+                          meta={"original_name": filename})
+    seq = mot.load_sequence(info.parent)
     if len(seq.image_paths) != seq.num_frames:
-        raise FormatError(seq_dir / "seqinfo.ini", f"seqLength is {seq.num_frames} but the image folder holds "
+        raise FormatError(info, f"seqLength is {seq.num_frames} but the image folder holds "
                           f"{len(seq.image_paths)} images", None, "seqLength")
     names = [f"{p.parent.name}/{p.name}" for p in seq.image_paths]
     paths, ext, width, height = _stage_frames(seq.image_paths, names, settings)
     if (width, height) != seq.image_size:
-        raise FormatError(seq_dir / "seqinfo.ini", f"says {seq.image_size[0]}x{seq.image_size[1]} but the images are "
+        raise FormatError(info, f"says {seq.image_size[0]}x{seq.image_size[1]} but the images are "
                           f"{width}x{height}", None, "imWidth")
-    annotations = _mot_annotations(seq_dir / "gt" / "gt.txt", seq.gt) if seq.gt else []
+    annotations = _mot_annotations(info.parent / "gt" / "gt.txt", seq.gt) if seq.gt else []
     return StagedClip(seq.name, "mot", paths, ext, width, height, float(seq.frame_rate), annotations=annotations,
                       meta={"original_name": filename})
 
@@ -206,7 +242,7 @@ def stage_upload(path: Path, filename: str, workdir: Path, settings: Settings, s
         staged = stage_video(path, filename, workdir, settings)
     elif suffix == ".zip":
         root = _unzip(path, filename, workdir, settings)
-        if any(root.rglob("seqinfo.ini")):
+        if any(root.rglob("seqinfo.ini")) or any(root.rglob("gt/gt.txt")):
             staged = stage_mot(root, filename, settings)
         elif (root / "image_02").is_dir() or (root / "training" / "image_02").is_dir():
             staged = stage_kitti(root, filename, settings, sequence)
@@ -340,12 +376,19 @@ def parse_json_annotations(path: Path, filename: str, clip: Clip) -> list[Annota
     return out
 
 
-def parse_annotations(path: Path, filename: str, fmt: AnnotationFormat | None, clip: Clip) -> list[Annotation]:
+def parse_annotations(path: Path, filename: str, fmt: AnnotationFormat | None, clip: Clip,
+                      settings: Settings) -> list[Annotation]:
     """Annotations for an existing clip, checked against its frame count and image size; `path` is the
-    uploaded file saved under its own name, so errors name it."""
+    uploaded file saved under its own name, so errors name it. A zip is a MOT one: CVAT's MOT 1.1 export
+    (gt/gt.txt, gt/labels.txt, with or without its images) or a MOTChallenge sequence's."""
+    size = (clip.width, clip.height)
+    if filename.lower().endswith(".zip"):
+        gt = _find_gt(_unzip(path, filename, path.parent, settings))
+        if gt is None:
+            raise FormatError(filename, "holds no gt.txt (a MOT zip: gt/gt.txt, and CVAT's gt/labels.txt)", None, "file")
+        return _mot_annotations(gt, mot.read_gt(gt, clip.num_frames, size))
     fmt = fmt or ("json" if filename.lower().endswith(".json") else
                   "mot" if "," in path.read_text(errors="replace").split("\n", 1)[0] else "kitti")
-    size = (clip.width, clip.height)
     if fmt == "json":
         return parse_json_annotations(path, filename, clip)
     if fmt == "mot":

@@ -99,8 +99,8 @@ def _number(value: float) -> str:
     return str(int(value)) if float(value).is_integer() else f"{value:.3f}"
 
 
-def write_rows(path: str | Path, rows: list[MotRow], layout: Literal["gt", "det", "results"] = "gt") -> None:
-    """Write rows sorted by frame and track: gt has 9 columns, det 7, results 10 (TrackEval's layout)."""
+def format_rows(rows: list[MotRow], layout: Literal["gt", "det", "results"] = "gt") -> str:
+    """Rows sorted by frame and track: gt has 9 columns, det 7, results 10 (TrackEval's layout)."""
     lines = []
     for r in sorted(rows, key=lambda r: (r.frame, r.track_id)):
         cols = [str(r.frame), str(r.track_id), *(_number(v) for v in (r.x, r.y, r.w, r.h, r.conf))]
@@ -109,7 +109,25 @@ def write_rows(path: str | Path, rows: list[MotRow], layout: Literal["gt", "det"
         elif layout == "results":
             cols += ["-1", "-1", "-1"]
         lines.append(",".join(cols) + "\n")
-    Path(path).write_text("".join(lines))
+    return "".join(lines)
+
+
+def write_rows(path: str | Path, rows: list[MotRow], layout: Literal["gt", "det", "results"] = "gt") -> None:
+    Path(path).write_text(format_rows(rows, layout))
+
+
+def read_labels(path: str | Path) -> dict[int, str]:
+    """CVAT's `labels.txt` beside a gt.txt: one class name a line, and a row's class id is its line number."""
+    path = Path(path)
+    names = {}
+    for lineno, raw in enumerate(path.read_text().splitlines(), start=1):
+        if not raw.strip():
+            raise FormatError(path, "an empty class name (each line names the class of id = its line number)",
+                              lineno, "name")
+        names[lineno] = raw.strip()
+    if not names:
+        raise FormatError(path, "names no class")
+    return names
 
 
 SEQINFO_INT_KEYS = ("frameRate", "seqLength", "imWidth", "imHeight")

@@ -1,4 +1,4 @@
-"""Bring-your-own detections in, tracking results out (KITTI tracking, MOTChallenge, JSON).
+"""Bring-your-own detections in, tracking results out (KITTI tracking, MOTChallenge, JSON, CVAT's MOT 1.1 zip).
 
 DETS.csv: a header line, then `frame,x1,y1,x2,y2,score` (frame 0-based), optionally `X,Y,Z`
 (3D centre in the camera frame, metres) and `e0..eN` (appearance embedding), in that order.
@@ -7,13 +7,16 @@ DETS.csv: a header line, then `frame,x1,y1,x2,y2,score` (frame 0-based), optiona
 from __future__ import annotations
 
 import csv
+import io
 import json
 import re
+import zipfile
 from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
+from model.formats import mot
 from model.formats.errors import FormatError
 from model.formats.kitti import KittiObject, format_label, parse_float
 from model.types import Detections, TrackState
@@ -99,6 +102,22 @@ def format_tracks(states: Iterable[TrackState], fmt: str, class_names: dict[int,
                             "box": list(s.box), "score": s.score, "center_cam": s.center_cam,
                             "center_world": s.center_world, "interpolated": s.interpolated} for s in states])
     raise ValueError(f"unknown result format {fmt!r} (known: kitti, mot, json)")
+
+
+def cvat_mot_zip(states: Iterable[TrackState], class_names: dict[int, str] | None = None) -> bytes:
+    """Results as CVAT's "MOT 1.1" annotations: `gt/gt.txt` whose class ids are line numbers of
+    `gt/labels.txt`, to correct the tracks in CVAT and upload its export back as the clip's annotations."""
+    names = class_names or {}
+    states = list(states)
+    labels = sorted({names.get(s.cls, "Car") for s in states}) or ["Car"]
+    ids = {name: i for i, name in enumerate(labels, start=1)}
+    rows = [mot.MotRow(s.frame + 1, s.track_id, s.box[0], s.box[1], s.box[2] - s.box[0], s.box[3] - s.box[1], 1.0,
+                       ids[names.get(s.cls, "Car")], 1.0) for s in states]
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("gt/gt.txt", mot.format_rows(rows, "gt"))
+        archive.writestr("gt/labels.txt", "".join(f"{name}\n" for name in labels))
+    return out.getvalue()
 
 
 def read_tracks_json(path: str | Path) -> tuple[list[TrackState], dict[int, str]]:

@@ -117,6 +117,36 @@ def test_bad_annotation_files_keep_the_old_annotations(api_client: TestClient, a
     assert len(api_client.get(url, headers=auth_headers).json()) == 5
 
 
+def test_bad_cvat_annotation_zips_keep_the_old_annotations(api_client: TestClient, auth_headers: dict,
+                                                           kitti_zip: Callable[..., bytes]) -> None:
+    clip = api_client.post("/v1/clips", headers=auth_headers, files={"file": ("s.zip", kitti_zip())}).json()
+    url = f"/v1/clips/{clip['id']}/annotations"
+
+    def cvat(gt: str, labels: str | None) -> bytes:
+        out = io.BytesIO()
+        with zipfile.ZipFile(out, "w") as archive:
+            archive.writestr("gt/gt.txt", gt)
+            if labels is not None:
+                archive.writestr("gt/labels.txt", labels)
+        return out.getvalue()
+
+    cases = [(cvat("1,1,10,10,20,20,1,1,1\n1,2,10,10,20,20,1,3,1\n", "car\npedestrian\n"), "gt.txt", 2, "cls"),
+             (cvat("1,1,10,10,20,20,1,1,1\n", "car\nufo\n"), "labels.txt", 2, "name"),
+             (cvat("1,1,10,10,20,20,1,1,1\n", "car\n\npedestrian\n"), "labels.txt", 2, "name")]
+    for data, file, line, field in cases:
+        response = api_client.put(url, headers=auth_headers, files={"file": ("task.zip", data)})
+        assert response.status_code == 422, response.text
+        detail = response.json()["detail"]
+        assert (detail["file"], detail["line"], detail["field"]) == (file, line, field), detail
+    empty = io.BytesIO()
+    with zipfile.ZipFile(empty, "w") as archive:
+        archive.writestr("notes.txt", "no tracks here")
+    response = api_client.put(url, headers=auth_headers, files={"file": ("task.zip", empty.getvalue())})
+    assert response.status_code == 422 and "holds no gt.txt" in response.text
+    assert "the lines of labels.txt" in api_client.put(url, headers=auth_headers, files={"file": ("t.zip", cases[0][0])}).text
+    assert len(api_client.get(url, headers=auth_headers).json()) == 5
+
+
 def test_bad_calibration_upload_keeps_the_camera(api_client: TestClient, auth_headers: dict,
                                                  kitti_zip: Callable[..., bytes]) -> None:
     clip = api_client.post("/v1/clips", headers=auth_headers, files={"file": ("s.zip", kitti_zip())}).json()

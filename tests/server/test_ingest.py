@@ -86,6 +86,26 @@ def test_mot_zip_upload_and_export(api_client: TestClient, auth_headers: dict, t
         assert archive.read(f"MOT17-01/img1/{f:06d}.jpg") == (seq / "img1" / f"{f:06d}.jpg").read_bytes()
 
 
+def test_cvat_mot_export_with_its_images_uploads_as_a_clip(api_client: TestClient, auth_headers: dict, zip_dir,
+                                                           tmp_path: Path) -> None:
+    """CVAT's "MOT 1.1" export: img1/, gt/gt.txt whose class ids are lines of gt/labels.txt, no seqinfo.ini."""
+    import cv2
+
+    task = tmp_path / "task"
+    (task / "img1").mkdir(parents=True)
+    (task / "gt").mkdir()
+    for f in range(1, 4):
+        cv2.imwrite(str(task / "img1" / f"frame_{f:06d}.png"), np.full((40, 60, 3), 30 * f, np.uint8))
+    (task / "gt" / "labels.txt").write_text("pedestrian\ncar\n")
+    (task / "gt" / "gt.txt").write_text("".join(f"{f},1,5,6,10,20,1,2,1\n{f},2,30,6,10,20,1,1,1\n" for f in range(1, 4)))
+    response = _upload(api_client, auth_headers, zip_dir(task, tmp_path / "task.zip"))
+    assert response.status_code == 201, response.text
+    clip = response.json()
+    assert (clip["name"], clip["source_kind"], clip["num_frames"], clip["fps"]) == ("task", "mot", 3, 10.0)
+    annotations = api_client.get(f"/v1/clips/{clip['id']}/annotations", headers=auth_headers).json()
+    assert [(a["frame"], a["track_id"], a["cls"]) for a in annotations[:2]] == [(0, 1, "Car"), (0, 2, "Pedestrian")]
+
+
 def test_images_zip_in_natural_order(api_client: TestClient, auth_headers: dict, tmp_path: Path) -> None:
     import cv2
 

@@ -160,13 +160,17 @@ def test_a_runs_exports_upload_back_as_the_clips_annotations(api_client: TestCli
     clip = _upload_kitti(api_client, auth_headers, root, zip_dir)
     run_id = _perfect_run(_team_id(api_client, auth_headers), clip["id"], labels)
     expected = [(o.frame, o.track_id + 7, *o.bbox) for o in labels]
-    for fmt, name in (("kitti", "0000.txt"), ("mot", "gt.txt"), ("json", "tracks.json")):
+    for fmt, name in (("kitti", "0000.txt"), ("mot", "gt.txt"), ("json", "tracks.json"), ("cvat", "task-mot.zip")):
         exported = api_client.get(f"/v1/runs/{run_id}/export", headers=auth_headers, params={"format": fmt}).content
         put = api_client.put(f"/v1/clips/{clip['id']}/annotations", headers=auth_headers, files={"file": (name, exported)})
         assert put.status_code == 200 and put.json()["count"] == len(labels), (fmt, put.text)
         stored = api_client.get(f"/v1/clips/{clip['id']}/annotations", headers=auth_headers).json()
         got = [(a["frame"], a["track_id"], *(round(a[k], 2) for k in ("x1", "y1", "x2", "y2"))) for a in stored]
         assert got == expected, fmt
+    assert {a["cls"] for a in stored} == {"Car"}  # CVAT's MOT 1.1 keeps the class, through its labels.txt
+    with zipfile.ZipFile(io.BytesIO(exported)) as archive:
+        assert archive.read("gt/labels.txt") == b"Car\n"
+        assert archive.read("gt/gt.txt").decode().splitlines()[0] == "1,8,10,20,20,20,1,1,1"
     bad = b'[{"frame": 0, "track_id": 1, "cls": "Car", "box": [1, 2, 3], "score": 0.9}]'
     put = api_client.put(f"/v1/clips/{clip['id']}/annotations", headers=auth_headers, files={"file": ("t.json", bad)})
     assert put.status_code == 422 and "box must be [x1, y1, x2, y2]" in put.text and "t.json:1" in put.text

@@ -146,6 +146,35 @@ def test_clip_detail_draws_the_boxes(browser: object, service: Service, clip: di
         client.patch(f"/v1/clips/{clip['id']}", json={"name": clip["name"]})
 
 
+def test_clip_labels_download_and_corrected_ones_replace_them(browser: object, service: Service,
+                                                              tmp_path: Path) -> None:
+    with api(service) as client:
+        corrected = client.post("/v1/clips", files={"file": ("corrected.zip", kitti_zip(frames=3), "application/zip")},
+                                data={"name": "corrected"}).json()
+    page = open_page(browser, service)
+    page.goto(f"/web/clip.html?id={corrected['id']}")
+    with page.expect_download() as download:
+        page.get_by_role("button", name="MOT", exact=True).click()
+    gt = Path(download.value.path()).read_text().splitlines()
+    assert len(gt) == 3 * len(OBJECTS) and gt[0].startswith("1,3,40,80,80,70,")
+    bad = tmp_path / "gt.txt"  # frame 9 of a 3-frame clip: refused, naming the line
+    bad.write_text("\n".join(gt[:2] + ["9,3,40,80,80,70,1,3,1"]) + "\n")
+    page.get_by_label("Labels file").set_input_files(str(bad))
+    page.get_by_role("button", name="Replace labels").click()
+    page.get_by_test_id("labels-status").filter(has_text="Not replaced: the old labels stay.").wait_for()
+    assert "gt.txt:3" in page.get_by_test_id("error").inner_text()
+    fixed = tmp_path / "fixed.txt"
+    fixed.write_text("\n".join(gt[:2]) + "\n")  # the first frame's boxes only
+    page.get_by_label("Labels file").set_input_files(str(fixed))
+    page.get_by_role("button", name="Replace labels").click()
+    page.get_by_test_id("labels-status").filter(has_text="Replaced with 2 labels.").wait_for()
+    page.locator('dl.facts dt:text-is("Labels") + dd:text-is("2")').wait_for()  # reloaded: the new labels
+    keep(page, "clip-labels")
+    with api(service) as client:
+        assert len(client.get(f"/v1/clips/{corrected['id']}/annotations").json()) == 2
+        client.delete(f"/v1/clips/{corrected['id']}")
+
+
 def test_job_page_shows_live_progress(browser: object, service: Service, clip: dict) -> None:
     with api(service) as client:
         job = client.post("/v1/jobs", json={"kind": "probe", "params": {"clip_id": clip["id"], "frame_delay_s": 0.4}})

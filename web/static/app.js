@@ -31,9 +31,11 @@ export function authHeaders(extra = {}) {
   return key ? { ...extra, Authorization: `Bearer ${key}` } : extra;
 }
 
+// A call of the API with the team's key: `body` goes as JSON, or as a multipart form when it is FormData (a file).
 export async function api(path, { method = "GET", body, raw = false } = {}) {
   const init = { method, headers: authHeaders() };
-  if (body !== undefined) {
+  if (body instanceof FormData) init.body = body;
+  else if (body !== undefined) {
     init.body = JSON.stringify(body);
     init.headers["Content-Type"] = "application/json";
   }

@@ -150,6 +150,29 @@ async function runBoxes(runId, numFrames) {
   return rows(await api(`/v1/runs/${runId}/tracks?frame_from=0&frame_to=${numFrames - 1}`)).map(normalise);
 }
 
+// The clip's labels as files, and corrected ones uploaded in their place (KITTI label_02, MOT gt.txt, JSON,
+// or CVAT's MOT 1.1 export zip); a refused file names its line and field and keeps the old labels. The page
+// reloads on success so that the player draws the new boxes.
+function labelsBox(clip, message) {
+  const file = el("input", { type: "file", accept: ".txt,.json,.zip", "aria-label": "Labels file" });
+  const status = el("span", { class: "muted", "data-testid": "labels-status" });
+  const upload = el("button", { class: "secondary", onclick: async () => {
+    if (!file.files.length) { status.textContent = "Choose a file first."; return; }
+    const form = new FormData();
+    form.append("file", file.files[0]);
+    try {
+      const done = await api(`/v1/clips/${clip.id}/annotations`, { method: "PUT", body: form });
+      status.textContent = `Replaced with ${done.count} labels.`;
+      setTimeout(() => location.reload(), 600);
+    } catch (error) { showError(message, error); status.textContent = "Not replaced: the old labels stay."; }
+  } }, "Replace labels");
+  return el("div", {},
+    el("div", { class: "controls" }, ["json", "kitti", "mot"].map((f) => el("button", { class: "secondary", onclick: () =>
+      download(`/v1/clips/${clip.id}/annotations?format=${f}`, `clip${clip.id}-labels.${f === "json" ? "json" : "txt"}`)
+        .catch((e) => showError(message, e)) }, f.toUpperCase()))),
+    el("div", { class: "controls" }, file, upload), status);
+}
+
 // The clip's latest jobs listed beside it (its pseudo-labels, tracks): enough to see where it stands.
 const CLIP_JOBS = 10;
 
@@ -223,6 +246,7 @@ shell("clips", async (main) => {
           el("dt", {}, "Poses"), el("dd", {}, clip.has_poses ? "yes" : "no"),
           el("dt", {}, "Cameras"), el("dd", {}, (clip.cameras ?? []).map((c) => c.name).join(", ") || "—"),
           el("dt", {}, "Created"), el("dd", {}, when(clip.created_at))),
+        el("h2", { style: "margin-top:16px" }, "Labels"), labelsBox(clip, message),
         el("h2", { style: "margin-top:16px" }, "Jobs"),
         clipJobLinks([clip.id], "one"),
         jobs.length ? el("ul", { "data-testid": "clip-job-list" }, jobs.map((j) => el("li", {},

@@ -2,7 +2,9 @@
 import { api, deleteButton, download, el, param, shell, showError, when } from "/web/app.js";
 import { metricsPanels } from "/web/metrics.js";
 
-const TRACK_FORMATS = [["kitti", "txt"], ["mot", "txt"], ["json", "json"]];
+// The run's tracks as files; CVAT's MOT 1.1 zip opens in CVAT to correct them, and its export uploads back as
+// the clip's labels (the clip page's Labels).
+const TRACK_FORMATS = [["kitti", "txt"], ["mot", "txt"], ["json", "json"], ["cvat", "zip"]];
 
 shell("runs", async (main) => {
   const id = Number(param("id"));

@@ -126,13 +126,13 @@ def get_frame(clip_id: int, frame: int, session: SessionDep, team: TeamDep, stor
 
 @router.put("/{clip_id}/annotations", response_model=ReplacedOut)
 def put_annotations(clip_id: int, session: SessionDep, team: TeamDep, settings: SettingsDep,
-                    file: Annotated[UploadFile, File(description="KITTI label_02, MOT gt.txt or JSON")],
+                    file: Annotated[UploadFile, File(description="KITTI label_02, MOT gt.txt, JSON, or a zip of CVAT's MOT 1.1 export")],
                     format: Annotated[ingest.AnnotationFormat | None, Form()] = None) -> ReplacedOut:
     """Replace the clip's annotations; a file with any error changes nothing."""
     clip = owned(session, Clip, clip_id, team)
     with tempfile.TemporaryDirectory(prefix="p3d-ann-") as tmp:
         path = save_upload(file, Path(tmp), settings)
-        annotations = ingest.parse_annotations(path, path.name, format, clip)
+        annotations = ingest.parse_annotations(path, path.name, format, clip, settings)
     count = clips.replace_annotations(session, clip, annotations)
     session.commit()
     return ReplacedOut(clip_id=clip.id, count=count)
@@ -146,9 +146,7 @@ def get_annotations(clip_id: int, session: SessionDep, team: TeamDep,
     if format == "kitti":
         return PlainTextResponse("".join(kitti.format_label(clips.to_kitti(a)) + "\n" for a in rows))
     if format == "mot":
-        with tempfile.TemporaryDirectory() as tmp:
-            mot.write_rows(Path(tmp) / "gt.txt", [clips.to_mot(a) for a in rows], "gt")
-            return PlainTextResponse((Path(tmp) / "gt.txt").read_text())
+        return PlainTextResponse(mot.format_rows([clips.to_mot(a) for a in rows], "gt"))
     keys = ("frame", "track_id", "cls", "x1", "y1", "x2", "y2", "truncated", "occluded", "score", "visibility",
             "dims", "location", "rotation_y", "moving")
     return Response(json.dumps([{k: getattr(a, k) for k in keys} for a in rows]), media_type="application/json")

@@ -21,8 +21,8 @@ from server.db.models import Clip, Team, TrackBox, TrackRun
 from server.db.session import new_session
 
 router = APIRouter(prefix="/v1/runs", tags=["runs"])
-MEDIA = {"mot": "text/plain", "kitti": "text/plain", "json": "application/json"}
-EXTENSION = {"mot": "txt", "kitti": "txt", "json": "json"}
+MEDIA = {"mot": "text/plain", "kitti": "text/plain", "json": "application/json", "cvat": "application/zip"}
+EXTENSION = {"mot": "txt", "kitti": "txt", "json": "json", "cvat": "zip"}
 TrackFormat = Literal["mot", "kitti", "json"]
 MAX_LISTED_RUNS = 1000  # a page lists, and a zip names by id, at most this many
 
@@ -144,13 +144,21 @@ def run_tracks(run_id: int, session: SessionDep, team: TeamDep,
     return run_boxes(session, run_id, frame_from, frame_to)
 
 
-@router.get("/{run_id}/export")
+@router.get("/{run_id}/export", responses={200: {"content": {"text/plain": {}, "application/json": {},
+                                                                "application/zip": {}}}})
 def export_run(run_id: int, session: SessionDep, team: TeamDep,
-               format: TrackFormat = "mot",
+               format: TrackFormat | Literal["cvat"] = "mot",
                frame_from: Annotated[int | None, Query(ge=0)] = None,
                frame_to: Annotated[int | None, Query(ge=0)] = None) -> Response:
-    """MOTChallenge (1-based frames), KITTI tracking result lines, or JSON with 3D centres."""
+    """MOTChallenge (1-based frames), KITTI tracking result lines, JSON with 3D centres, or `cvat`: a zip of
+    CVAT's "MOT 1.1" annotations (gt/gt.txt, gt/labels.txt), whose export after correcting uploads back as
+    the clip's annotations (PUT /v1/clips/{id}/annotations)."""
+    from model.track.io import cvat_mot_zip
+    from worker.jobs.track import run_states
+
     owned(session, TrackRun, run_id, team)
     _frame_range(frame_from, frame_to)
-    return Response(_track_file(session, run_id, format, frame_from, frame_to), media_type=MEDIA[format],
+    body = (cvat_mot_zip(*run_states(session, run_id, frame_from, frame_to)) if format == "cvat"
+            else _track_file(session, run_id, format, frame_from, frame_to))
+    return Response(body, media_type=MEDIA[format],
                     headers={"Content-Disposition": f'attachment; filename="run-{run_id}-{format}.{EXTENSION[format]}"'})
