@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -195,6 +196,20 @@ def test_job_page_shows_live_progress(browser: object, service: Service, clip: d
     page.goto(f"/web/clip.html?id={clip['id']}")  # the clip lists its jobs
     page.get_by_test_id("clip-job-list").locator("li", has_text=f"Job {job.json()['id']} probe").locator(
         ".badge.succeeded").wait_for()
+    from server.db.models import Clip, Job
+    from server.db.session import session_scope
+
+    with session_scope() as session:  # a job of no clip: the clip's own list leaves it out
+        elsewhere = Job(team_id=session.get(Clip, clip["id"]).team_id, kind="probe", state="succeeded", params={})
+        session.add(elsewhere)
+        session.flush()
+        elsewhere_id = elsewhere.id
+    page.get_by_role("link", name=re.compile("^(On the jobs page|All its jobs)…$")).click()
+    page.locator(f"tr[data-job='{job.json()['id']}']").wait_for()
+    assert "clip=" in page.url and page.locator(f"tr[data-job='{elsewhere_id}']").count() == 0
+    page.get_by_role("button", name=f"clip {clip['id']} ×").click()  # every clip's jobs again
+    page.locator(f"tr[data-job='{elsewhere_id}']").wait_for()
+    assert "clip=" not in page.url
 
 
 def test_jobs_page_builds_its_form_from_each_kinds_schema_and_submits(browser: object, service: Service,

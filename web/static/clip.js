@@ -252,6 +252,8 @@ shell("clips", async (main) => {
         jobs.length ? el("ul", { "data-testid": "clip-job-list" }, jobs.map((j) => el("li", {},
           el("a", { href: `/web/job.html?id=${j.id}` }, `Job ${j.id}`), ` ${j.kind} `, badge(j.state), " ",
           el("span", { class: "muted" }, when(j.created_at))))) : "",
+        jobs.length ? el("a", { href: `/web/jobs.html?clip=${clip.id}` }, jobs.length < CLIP_JOBS ? "On the jobs page…"
+          : "All its jobs…") : "",
         el("h2", { style: "margin-top:16px" }, "3D"), viewerButtons,
         el("h2", { style: "margin-top:16px" }, "Runs"),
         runs.length ? el("ul", { "data-testid": "clip-runs" }, runs.map((r) => {

@@ -1,7 +1,7 @@
 // Jobs: a new job (pseudo-label, train, track, evaluate; one per clip for several clips), every job of the
-// team with its live progress (narrowed to a kind or a state, a page at a time: `?offset=`); cancel the
-// unfinished ones, one or all listed.
-import { api, badge, el, pageOffset, pager, progressBar, rows, setQuery, shell, showError, when } from "/web/app.js";
+// team with its live progress (narrowed to a kind, a state or one clip's: `?clip=`, a page at a time:
+// `?offset=`); cancel the unfinished ones, one or all listed.
+import { api, badge, el, pageOffset, pager, param, progressBar, rows, setQuery, shell, showError, when } from "/web/app.js";
 import { newJobPanel } from "/web/job-form.js";
 import { FINAL, cancelButton } from "/web/job-actions.js";
 
@@ -39,6 +39,15 @@ shell("jobs", async (main) => {
   let timer = null;
   let unfinished = [];
   let offset = pageOffset();
+  let clip = param("clip") ?? "";  // one clip's jobs (its pseudo-labels, tracks), from the clip page
+  const clipFilter = el("button", { class: "secondary", title: "Show every clip's jobs", onclick: () => {
+    clip = "";
+    offset = 0;
+    clipFilter.style.display = "none";
+    setQuery({ clip, offset });
+    refresh();
+  } }, `clip ${clip} ×`);
+  clipFilter.style.display = clip ? "" : "none";
   const cancelAll = el("button", { class: "danger", style: "display:none", onclick: async () => {
     if (!confirm(`Cancel the ${unfinished.length} unfinished jobs listed?`)) return;
     try { await api("/v1/jobs/cancel", { method: "POST", body: { job_ids: unfinished.map((j) => j.id) } }); }
@@ -48,7 +57,8 @@ shell("jobs", async (main) => {
   const refresh = async () => {
     clearTimeout(timer);
     try {
-      const query = new URLSearchParams(Object.entries({ state: state.value, kind: kind.value }).filter(([, v]) => v));
+      const query = new URLSearchParams(Object.entries({ state: state.value, kind: kind.value, clip_id: clip })
+        .filter(([, v]) => v));
       const jobs = rows(await api(`/v1/jobs?limit=${JOB_LIMIT}&offset=${offset}&${query}`));
       list.replaceChildren(pager(jobs, "jobs", JOB_LIMIT, offset, (to) => { offset = to; setQuery({ offset }); refresh(); }),
         jobTable(jobs, refresh));
@@ -61,6 +71,6 @@ shell("jobs", async (main) => {
   [state, kind].forEach((f) => f.addEventListener("change", () => { offset = 0; setQuery({ offset }); refresh(); }));
   main.replaceChildren(el("h1", {}, "Jobs"), await newJobPanel(new URLSearchParams(location.search), kinds, refresh),
     el("div", { class: "panel" }, el("div", { class: "controls", style: "padding-top:0" }, el("h2", { style: "margin:0" },
-      "All jobs"), el("span", { style: "flex:1" }), cancelAll, kind, state), list));
+      "All jobs"), el("span", { style: "flex:1" }), cancelAll, clipFilter, kind, state), list));
   await refresh();
 });
