@@ -13,6 +13,7 @@ from fastapi.responses import JSONResponse
 
 import server.api.routes as routes_package
 from model.formats.errors import FormatError
+from server.api.deps import TOTAL_HEADER
 from server.config import Settings, get_settings
 from server.safezip import LimitExceeded
 
@@ -57,7 +58,7 @@ def create_app(settings: Settings | None = None, run_embedded_worker: bool | Non
                   description="2D multi-object tracking through a 3D representation learned from the video.")
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],
-                           allow_headers=["*"])
+                           allow_headers=["*"], expose_headers=[TOTAL_HEADER, "Content-Disposition"])
 
     @app.middleware("http")
     async def limit_upload_size(request: Request, call_next):

@@ -5,9 +5,9 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from typing import Annotated, TypeVar
 
-from fastapi import Depends, HTTPException, status
+from fastapi import Depends, HTTPException, Response, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy import select
+from sqlalchemy import Select, func, select
 from sqlalchemy.orm import Session
 
 from server.auth import active_key
@@ -84,6 +84,15 @@ def refuse_while_used(session: Session, team: Team, what: str, uses: Callable[[d
     if busy:
         names = ", ".join(f"{job.kind} job {job.id} ({job.state})" for job in busy)
         raise HTTPException(status.HTTP_409_CONFLICT, f"{what} is in use by {names}: cancel it or let it finish first")
+
+
+TOTAL_HEADER = "X-Total-Count"
+
+
+def page_of(session: Session, query: Select, response: Response, limit: int, offset: int) -> list:
+    """A page of a list's rows; the header says how many rows the whole list holds (a pager's "of N")."""
+    response.headers[TOTAL_HEADER] = str(session.scalar(select(func.count()).select_from(query.order_by(None).subquery())))
+    return list(session.scalars(query.limit(limit).offset(offset)))
 
 
 SessionDep = Annotated[Session, Depends(db_session)]

@@ -169,5 +169,7 @@ def test_clips_are_found_by_name(api_client: TestClient, auth_headers: dict, tin
     assert found("QSEARCH") == [ids["qsearch%B"], ids["QSearch_A"]]  # any case, newest first
     assert found("h_") == [ids["QSearch_A"]] and found("h%") == [ids["qsearch%B"]]  # LIKE's wildcards are literal
     assert found("qsearch-none") == []
+    narrowed = api_client.get("/v1/clips", headers=auth_headers, params={"q": "qsearch", "limit": 1})
+    assert len(narrowed.json()) == 1 and narrowed.headers["x-total-count"] == "2"  # what the search leaves, all pages
     named = api_client.get("/v1/clips", headers=auth_headers, params={"clip_id": [ids["QSearch_A"], 10**9]})
     assert [c["id"] for c in named.json()] == [ids["QSearch_A"]]  # only those named, of the team's

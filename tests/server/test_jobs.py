@@ -33,7 +33,8 @@ def test_probe_job_runs_and_stores_its_artefact(api_client: TestClient, auth_hea
     assert get_storage().get_bytes(result["thumbnail_key"])[:2] == b"\xff\xd8"
     listed = api_client.get("/v1/jobs", headers=auth_headers, params={"state": "succeeded", "kind": "probe"}).json()
     assert [j["id"] for j in listed] == [job["id"]]
-    assert api_client.get("/v1/jobs", headers=auth_headers, params={"state": "failed"}).json() == []
+    failed = api_client.get("/v1/jobs", headers=auth_headers, params={"state": "failed"})
+    assert failed.json() == [] and failed.headers["x-total-count"] == "0"
     assert api_client.get("/v1/jobs", headers=auth_headers, params={"state": "done"}).status_code == 422
 
 

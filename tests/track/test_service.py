@@ -115,7 +115,8 @@ def test_runs_api_exports_and_evaluate_job(client: TestClient, make_team, run_jo
         assert every.status_code == 200 and "content-length" not in every.headers
         with zipfile.ZipFile(io.BytesIO(every.read())) as archive:
             assert len(json.loads(archive.read("runs.json"))) == 1001 and len(archive.namelist()) == 1002
-    assert len(api_client.get("/v1/runs", headers=other, params={"limit": 1000}).json()) == 1000
+    page = api_client.get("/v1/runs", headers=other, params={"limit": 1000, "offset": 1})
+    assert len(page.json()) == 1000 and page.headers["x-total-count"] == "1001"  # the whole list's
 
     job = run_job(api_client, auth_headers, "evaluate", {"run_id": run_id})
     assert job["state"] == "succeeded", job.get("error")

@@ -386,15 +386,15 @@ def test_a_long_list_pages_and_its_zip_holds_every_page(browser: object, service
     page = open_page(browser, service, service.other_key)
     page.goto("/web/runs.html")
     pager = page.get_by_test_id("pager")
-    pager.filter(has_text="Showing runs 1–1000, newest first; the zips hold every page's").wait_for()
+    pager.filter(has_text="Showing runs 1–1000 of 1001, newest first; the zips hold every page's").wait_for()
     assert page.locator("tr[data-run]").count() == 1000
     pager.get_by_role("button", name="Older ›").click()
-    pager.filter(has_text="Showing runs 1001–1001, newest first").wait_for()
+    pager.filter(has_text="Showing runs 1001–1001 of 1001, newest first").wait_for()
     assert page.locator("tr[data-run]").count() == 1 and "offset=1000" in page.url
     assert pager.get_by_role("button", name="Older ›").is_disabled()
     keep(page, "runs-older-page")
     page.reload()  # the address keeps the page
-    pager.filter(has_text="Showing runs 1001–1001, newest first").wait_for()
+    pager.filter(has_text="Showing runs 1001–1001 of 1001, newest first").wait_for()
     pager.get_by_role("button", name="‹ Newer").click()
     pager.filter(has_text="Showing runs 1–1000").wait_for()
     with page.expect_download() as download:

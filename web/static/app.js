@@ -64,15 +64,23 @@ export function setQuery(changes) {
   history.replaceState(null, "", text ? `?${text}` : location.pathname);
 }
 
-// Where a list page is in its list (`?offset=`): which rows it shows, and Newer / Older when there are more
-// (a page of `limit` rows may have older ones). `go(offset)` shows another page.
+// A page of a list endpoint's rows, and how many rows the whole list holds (its X-Total-Count header).
+export async function listPage(path) {
+  const res = await api(path, { raw: true });
+  const items = rows(await res.json());
+  return { items, total: res.headers.has("X-Total-Count") ? Number(res.headers.get("X-Total-Count")) : items.length };
+}
+
+// Where a list page is in its list (`?offset=`): which rows of how many it shows, and Newer / Older when
+// there are more. `go(offset)` shows another page.
 export const pageOffset = () => Math.max(0, Math.floor(Number(param("offset"))) || 0);
-export function pager(items, what, limit, offset, go, note = "") {
-  if (!offset && items.length < limit) return "";
+export function pager({ items, total }, what, limit, offset, go, note = "") {
+  if (!offset && items.length >= total) return "";
   const move = (label, to, enabled) => el("button", { class: "secondary", disabled: !enabled || null, onclick: () => go(to) }, label);
   return el("div", { class: "controls", "data-testid": "pager" },
-    el("span", { class: "muted" }, items.length ? `Showing ${what} ${offset + 1}–${offset + items.length}, newest first${note}` : `No older ${what}.`),
-    move("‹ Newer", Math.max(0, offset - limit), offset > 0), move("Older ›", offset + limit, items.length >= limit));
+    el("span", { class: "muted" }, items.length ? `Showing ${what} ${offset + 1}–${offset + items.length} of ${total}, newest first${note}`
+      : `No ${what} past the ${total} there are.`),
+    move("‹ Newer", Math.max(0, offset - limit), offset > 0), move("Older ›", offset + limit, offset + items.length < total));
 }
 
 // List endpoints may answer a bare list or a page object; the pages only need the rows.

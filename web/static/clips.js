@@ -1,6 +1,6 @@
 // Clips: the team's clips (found by name, a page at a time), an upload form (several files at once) with
 // progress, deletion, and jobs on all the clips listed at once.
-import { api, authHeaders, badge, clipJobLinks, deleteButton, el, fmt, pageOffset, pager, param, rows, setQuery, shell,
+import { authHeaders, badge, clipJobLinks, deleteButton, el, fmt, listPage, pageOffset, pager, param, setQuery, shell,
   showError, when, ApiError, LIST_LIMIT } from "/web/app.js";
 
 // One file's upload, its progress reported as it goes (XMLHttpRequest: fetch() reports no upload progress):
@@ -100,11 +100,12 @@ shell("clips", async (main) => {
     const q = search.value.trim();
     const mine = ++asked;
     setQuery({ q, offset });
-    const clips = rows(await api(`/v1/clips?${new URLSearchParams({ limit: LIST_LIMIT, offset, ...(q ? { q } : {}) })}`));
+    const page = await listPage(`/v1/clips?${new URLSearchParams({ limit: LIST_LIMIT, offset, ...(q ? { q } : {}) })}`);
     if (mine !== asked) return;
-    const whole = !q && !offset && clips.length < LIST_LIMIT;
+    const clips = page.items;
+    const whole = !q && clips.length === page.total;
     links.replaceChildren(clips.length ? clipJobLinks(clips.map((c) => c.id), whole ? "all" : "these") : "");
-    list.replaceChildren(pager(clips, "clips", LIST_LIMIT, offset, (to) => { offset = to; refresh().catch((e) => showError(list, e)); }),
+    list.replaceChildren(pager(page, "clips", LIST_LIMIT, offset, (to) => { offset = to; refresh().catch((e) => showError(list, e)); }),
       clips.length || !q ? clipTable(clips, refresh) : el("div", { class: "empty" }, `No clip's name holds “${q}”.`));
   };
   let typing = null;

@@ -1,7 +1,7 @@
 // Jobs: a new job (pseudo-label, train, track, evaluate; one per clip for several clips), every job of the
 // team with its live progress (narrowed to a kind, a state or one clip's: `?clip=`, a page at a time:
 // `?offset=`); cancel the unfinished ones, one or all listed.
-import { api, badge, el, pageOffset, pager, param, progressBar, rows, setQuery, shell, showError, when } from "/web/app.js";
+import { api, badge, el, listPage, pageOffset, pager, param, progressBar, setQuery, shell, showError, when } from "/web/app.js";
 import { newJobPanel } from "/web/job-form.js";
 import { FINAL, cancelButton } from "/web/job-actions.js";
 
@@ -59,8 +59,9 @@ shell("jobs", async (main) => {
     try {
       const query = new URLSearchParams(Object.entries({ state: state.value, kind: kind.value, clip_id: clip })
         .filter(([, v]) => v));
-      const jobs = rows(await api(`/v1/jobs?limit=${JOB_LIMIT}&offset=${offset}&${query}`));
-      list.replaceChildren(pager(jobs, "jobs", JOB_LIMIT, offset, (to) => { offset = to; setQuery({ offset }); refresh(); }),
+      const page = await listPage(`/v1/jobs?limit=${JOB_LIMIT}&offset=${offset}&${query}`);
+      const jobs = page.items;
+      list.replaceChildren(pager(page, "jobs", JOB_LIMIT, offset, (to) => { offset = to; setQuery({ offset }); refresh(); }),
         jobTable(jobs, refresh));
       unfinished = jobs.filter((j) => !FINAL.has(j.state));
       cancelAll.textContent = `Cancel ${unfinished.length} unfinished`;

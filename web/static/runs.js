@@ -1,7 +1,7 @@
 // Runs: the team's tracking runs with their headline metrics, narrowed to a clip or a model
 // (`runs.html?model=N&clip=C`) and a page at a time (`&offset=`), the listed runs scored together, every
 // run of the filters' tracks in one zip, and deletion.
-import { api, deleteButton, download, el, newestAnd, pageOffset, pager, param, rows, setQuery, shell, showError, teamModels,
+import { deleteButton, download, el, listPage, newestAnd, pageOffset, pager, param, setQuery, shell, showError, teamModels,
   when, LIST_LIMIT } from "/web/app.js";
 import { headline } from "/web/metrics.js";
 
@@ -49,12 +49,13 @@ shell("runs", async (main) => {
     if (clip) query.set("clip_id", clip);
     if (model) query.set("model_version_id", model);
     setQuery({ clip, model, offset });
-    shown = rows(await api(`/v1/runs?limit=${LIST_LIMIT}&offset=${offset}&${query}`));
+    const page = await listPage(`/v1/runs?limit=${LIST_LIMIT}&offset=${offset}&${query}`);
+    shown = page.items;
     exports.forEach((b) => { b.disabled = !shown.length; });
     evaluate.href = `/web/jobs.html?kind=evaluate&run_ids=${shown.map((r) => r.id).join(",")}`;
     evaluate.style.display = shown.length ? "" : "none";
     const go = (to) => { offset = to; show().catch((e) => showError(list, e)); };
-    list.replaceChildren(pager(shown, "runs", LIST_LIMIT, offset, go, "; the zips hold every page's"),
+    list.replaceChildren(pager(page, "runs", LIST_LIMIT, offset, go, "; the zips hold every page's"),
       runTable(shown, show, Boolean(clip || model)));
   };
   filters.forEach((f) => f.addEventListener("change", () => { offset = 0; show().catch((e) => showError(list, e)); }));

@@ -24,6 +24,7 @@ from server.api.deps import (
     TeamDep,
     named_ids,
     owned,
+    page_of,
     refuse_while_used,
 )
 from server.api.schemas import ClipOut, RenameIn, ReplacedOut
@@ -71,19 +72,19 @@ def upload_clip(session: SessionDep, team: TeamDep, storage: StorageDep, setting
 
 
 @router.get("", response_model=list[ClipOut])
-def list_clips(session: SessionDep, team: TeamDep,
+def list_clips(session: SessionDep, team: TeamDep, response: Response,
                q: Annotated[str | None, Query(max_length=200,
                                               description="only clips whose name holds this, in any case")] = None,
                clip_id: Annotated[list[int] | None, Query(max_length=1000, description="only these clips (repeated)")] = None,
                limit: Annotated[int, Query(ge=1, le=1000)] = 100,
                offset: Annotated[int, Query(ge=0)] = 0) -> list[ClipOut]:
+    """The team's clips, newest first; `X-Total-Count` says how many the filters leave."""
     query = select(Clip).where(Clip.team_id == team.id)
     if clip_id:
         query = query.where(Clip.id.in_(clip_id))
     if q:
         query = query.where(clips.name_holds(q))
-    rows = session.scalars(query.order_by(Clip.id.desc()).limit(limit).offset(offset)).all()
-    return [clip_out(session, c) for c in rows]
+    return [clip_out(session, c) for c in page_of(session, query.order_by(Clip.id.desc()), response, limit, offset)]
 
 
 @router.get("/{clip_id}", response_model=ClipOut)

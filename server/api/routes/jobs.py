@@ -8,14 +8,14 @@ from collections import Counter
 from collections.abc import AsyncIterator
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, HTTPException, Query, status
+from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.responses import StreamingResponse
 from kombu.exceptions import OperationalError as BrokerError
 from pydantic import ValidationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.api.deps import PARAM_ROWS, SessionDep, StorageDep, TeamDep, named_ids, owned
+from server.api.deps import PARAM_ROWS, SessionDep, StorageDep, TeamDep, named_ids, owned, page_of
 from server.api.schemas import CurvesOut, JobBatchIn, JobCancelIn, JobIn, JobKindOut, JobOut
 from server.db.models import JOB_FINAL_STATES, JOB_STATES, Job, Team, utcnow
 from server.db.session import new_session
@@ -112,7 +112,7 @@ def create_jobs(body: JobBatchIn, session: SessionDep, team: TeamDep) -> list[Jo
 
 
 @router.get("", response_model=list[JobOut])
-def list_jobs(session: SessionDep, team: TeamDep,
+def list_jobs(session: SessionDep, team: TeamDep, response: Response,
               state: Annotated[JobState | None, Query()] = None,
               kind: str | None = None, clip_id: int | None = None,
               limit: Annotated[int, Query(ge=1, le=1000)] = 100, offset: Annotated[int, Query(ge=0)] = 0) -> list[Job]:
@@ -123,7 +123,7 @@ def list_jobs(session: SessionDep, team: TeamDep,
         query = query.where(Job.kind == kind)
     if clip_id is not None:
         query = query.where(Job.clip_id == clip_id)
-    return list(session.scalars(query.order_by(Job.id.desc()).limit(limit).offset(offset)))
+    return page_of(session, query.order_by(Job.id.desc()), response, limit, offset)
 
 
 @router.get("/{job_id}", response_model=JobOut)

@@ -15,7 +15,7 @@ from fastapi.responses import StreamingResponse
 from sqlalchemy import Select, select
 from sqlalchemy.orm import Session
 
-from server.api.deps import IN_USE, SessionDep, TeamDep, named_ids, owned, refuse_while_used
+from server.api.deps import IN_USE, SessionDep, TeamDep, named_ids, owned, page_of, refuse_while_used
 from server.api.schemas_runs import RunOut, TrackBoxOut
 from server.db.models import Clip, Team, TrackBox, TrackRun
 from server.db.session import new_session
@@ -37,15 +37,17 @@ def _team_runs(team: Team, clip_id: int | None, model_version_id: int | None) ->
 
 
 @router.get("", response_model=list[RunOut])
-def list_runs(session: SessionDep, team: TeamDep, clip_id: int | None = None, model_version_id: int | None = None,
+def list_runs(session: SessionDep, team: TeamDep, response: Response, clip_id: int | None = None,
+              model_version_id: int | None = None,
               run_id: Annotated[list[int] | None, Query(max_length=MAX_LISTED_RUNS,
                                                         description="only these runs (repeated)")] = None,
               limit: Annotated[int, Query(ge=1, le=MAX_LISTED_RUNS)] = 100,
               offset: Annotated[int, Query(ge=0)] = 0) -> list[TrackRun]:
+    """The team's runs, newest first; `X-Total-Count` says how many the filters leave."""
     query = _team_runs(team, clip_id, model_version_id)
     if run_id:
         query = query.where(TrackRun.id.in_(run_id))
-    return list(session.scalars(query.limit(limit).offset(offset)))
+    return page_of(session, query, response, limit, offset)
 
 
 def _track_file(session: Session, run_id: int, format: TrackFormat, frame_from: int | None = None,
