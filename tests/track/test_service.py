@@ -177,6 +177,44 @@ def test_a_runs_exports_upload_back_as_the_clips_annotations(api_client: TestCli
     assert put.status_code == 422 and "box must be [x1, y1, x2, y2]" in put.text and "t.json:1" in put.text
 
 
+def test_render_job_draws_a_runs_tracks_as_a_video(api_client: TestClient, auth_headers: dict, run_job, tiny_kitti,
+                                                   zip_dir, tmp_path: Path) -> None:
+    import cv2
+    import numpy as np
+
+    from model.formats.kitti import read_labels
+    from model.viz.data import track_colors
+    from server.db.models import TrackRun
+    from server.db.session import session_scope
+
+    root = tiny_kitti(tmp_path / "kitti", frames=6)
+    labels = read_labels(root / "training" / "label_02" / "0000.txt")
+    clip = _upload_kitti(api_client, auth_headers, root, zip_dir)
+    run_id = _perfect_run(_team_id(api_client, auth_headers), clip["id"], labels)
+    job = run_job(api_client, auth_headers, "render", {"run_id": run_id})
+    assert job["state"] == "succeeded", job.get("error")
+    name = f"run-{run_id}.webm"
+    assert (job["result"]["files"], job["result"]["frames"], job["result"]["width"]) == ([name], 6, 96)
+    video = api_client.get(f"/v1/jobs/{job['id']}/files/{name}", headers=auth_headers)
+    assert video.status_code == 200 and video.headers["content-type"] == "video/webm"
+    (tmp_path / name).write_bytes(video.content)
+    capture = cv2.VideoCapture(str(tmp_path / name))
+    frames = [image for ok, image in iter(capture.read, (False, None)) if ok]
+    capture.release()
+    assert len(frames) == 6 and frames[0].shape == (64, 96, 3)
+    x1, y1, _x2, y2 = (round(v) for v in labels[0].bbox)  # the box's left edge, in the track's colour (BGR)
+    edge = frames[0][(y1 + y2) // 2, x1].astype(int)
+    assert np.abs(edge - track_colors(np.array([labels[0].track_id + 7]))[0][::-1].astype(int)).max() < 60, edge
+    assert api_client.get(f"/v1/jobs/{job['id']}/files/other.webm", headers=auth_headers).status_code == 404
+    with session_scope() as session:  # a run without a clip: nothing to draw on
+        bare = TrackRun(team_id=_team_id(api_client, auth_headers), source="upload", config={})
+        session.add(bare)
+        session.flush()
+        bare_id = bare.id
+    failed = run_job(api_client, auth_headers, "render", {"run_id": bare_id})
+    assert failed["state"] == "failed" and "has no clip" in failed["error"]
+
+
 def test_track_job_with_a_model_version(api_client: TestClient, auth_headers: dict, run_job, tiny_kitti, zip_dir,
                                         tmp_path: Path) -> None:
     from model.nets import NetConfig, P3DTrackModel, save_checkpoint

@@ -531,6 +531,29 @@ def test_run_page_shows_metrics_and_exports(browser: object, service: Service, r
     keep(page, "run")
 
 
+def test_a_run_renders_as_a_video_that_plays_on_the_job_page(browser: object, service: Service, run: dict) -> None:
+    page = open_page(browser, service)
+    page.goto(f"/web/run.html?id={run['id']}")
+    page.get_by_role("link", name="Render video…").click()
+    form = page.get_by_test_id("new-job")
+    form.get_by_label("run_id").wait_for()
+    assert page.get_by_test_id("job-kind").input_value() == "render"
+    assert form.get_by_label("run_id").input_value() == str(run["id"])
+    form.get_by_label("scale").fill("0.5")
+    form.get_by_role("button", name="Submit job").click()
+    page.wait_for_url("**/web/job.html?id=*")
+    video = page.get_by_test_id("job-video")
+    video.wait_for()
+    page.wait_for_function("v => v.readyState >= 1 && v.duration > 0 && v.videoWidth === 160", arg=video.element_handle())
+    assert f"run-{run['id']}.webm" in page.get_by_test_id("job-files").inner_text()
+    assert not page.evaluate("() => [...document.querySelectorAll('main *')].some((e) => [...e.childNodes].some("
+                             "(n) => n.nodeType === 3 && n.textContent === 'null'))")  # no part missing, as "null"
+    with page.expect_download() as download:
+        page.get_by_test_id("job-files").get_by_role("button", name="Download").click()
+    assert Path(download.value.path()).read_bytes()[:4] == b"\x1a\x45\xdf\xa3"  # a WebM (Matroska) file
+    keep(page, "job-render")
+
+
 def test_models_page_lists_downloads_streams_with_and_deletes_a_model(browser: object, service: Service,
                                                                       tmp_path: Path) -> None:
     import torch

@@ -1,6 +1,7 @@
 // One job: live progress over server-sent events, the stages it went through, its error, result (runs scored
-// together as a table), a train job's training curves (refreshed as it trains) and cancel.
-import { api, badge, el, param, progressBar, shell, showError, streamEvents, when } from "/web/app.js";
+// together as a table), a train job's training curves (refreshed as it trains), the files it made (a render
+// job's video) and cancel.
+import { api, badge, blobUrl, download, el, param, progressBar, shell, showError, streamEvents, when } from "/web/app.js";
 import { curvesPanel } from "/web/curves.js";
 import { FINAL, cancelButton } from "/web/job-actions.js";
 import { metricsPanels } from "/web/metrics.js";
@@ -20,6 +21,27 @@ function resultLinks(result) {
     `Run ${result.run_id}`));
   if (result?.model_version_id != null) links.push(el("span", { class: "badge" }, `model ${result.model_version_id}`));
   return links;
+}
+
+// The files a job made (its result's `files`: a render job's video, a probe's thumbnails), each shown (a
+// video plays, an image is drawn) and downloadable. Fetched once, with the team's key, when the job is done.
+function jobFiles(job) {
+  const names = job.result?.files ?? [];
+  if (!names.length) return null;
+  const box = el("div", { class: "panel", "data-testid": "job-files" }, el("h2", {}, "Files"));
+  for (const name of names) {
+    const path = `/v1/jobs/${job.id}/files/${encodeURIComponent(name)}`;
+    const view = el("div");
+    box.append(el("div", { class: "controls" }, el("span", { class: "mono" }, name),
+      el("button", { class: "secondary", onclick: () => download(path, `job${job.id}-${name}`).catch((e) => showError(view, e)) },
+        "Download")), view);
+    if (/\.(webm|jpg|png)$/.test(name)) {
+      blobUrl(path).then((url) => view.replaceChildren(name.endsWith(".webm")
+        ? el("video", { src: url, controls: true, "data-testid": "job-video", style: "max-width:100%" })
+        : el("img", { src: url, alt: name, style: "max-width:100%" }))).catch((e) => showError(view, e));
+    }
+  }
+  return box;
 }
 
 function duration(seconds) {
@@ -53,6 +75,7 @@ shell("jobs", async (main) => {
   const id = Number(param("id"));
   const view = el("div");
   let curves = null;
+  let files;  // made once the job is done: each render of the page keeps the same videos
   let curvesAt = 0;
   const render = (job) => {
     if (job.kind === "train") {
@@ -75,7 +98,7 @@ shell("jobs", async (main) => {
         progressBar(job.progress, job.state),
         job.error ? el("div", { style: "margin-top:14px" }, el("div", { class: "error", "data-testid": "job-error" }, job.error)) : null),
       ...scoredTogether(job.result),
-      curves,
+      ...[curves, FINAL.has(job.state) ? (files ??= jobFiles(job)) : null].filter(Boolean),
       el("div", { class: "row" },
         el("div", { class: "panel grow" }, el("h2", {}, "Stages"), stageList(job)),
         el("div", { class: "panel", style: "width:380px" }, el("h2", {}, "Details"),

@@ -48,10 +48,10 @@ def run(ctx: JobContext, params: Params) -> dict:
             thumbs.append(cv2.resize(image, (width, params.thumbnail_height), interpolation=cv2.INTER_AREA))
         time.sleep(params.frame_delay_s)
         ctx.progress((frame + 1) / num_frames, f"reading frame {frame + 1}/{num_frames}")
-    thumbnail_key = f"jobs/{ctx.job_id}/thumbnails.jpg"
+    thumbnail_key = f"jobs/{ctx.job_id}/thumbnails.jpg"  # GET /v1/jobs/{id}/files/thumbnails.jpg
     ok, encoded = cv2.imencode(".jpg", np.hstack(thumbs))
     assert ok
     ctx.storage.put_bytes(thumbnail_key, encoded.tobytes())
     return {"clip_id": params.clip_id, "num_frames": num_frames, "fps": fps, "width": size[0], "height": size[1],
             "mean_intensity": float(np.mean(means)), "num_annotations": num_annotations,
-            "thumbnail_key": thumbnail_key}
+            "thumbnail_key": thumbnail_key, "files": ["thumbnails.jpg"]}

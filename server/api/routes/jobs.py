@@ -6,6 +6,7 @@ import asyncio
 import json
 from collections import Counter
 from collections.abc import AsyncIterator
+from pathlib import Path
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
@@ -170,6 +171,21 @@ def job_curves(job_id: int, session: SessionDep, team: TeamDep, storage: Storage
     model_id = (job.result or {}).get("model_version_id")
     key = log_key(model_id) if model_id is not None else resume_prefix(job_id) + "log.jsonl"
     return CurvesOut(stages=stored_curves(storage, key, points))
+
+
+FILE_MEDIA = {".webm": "video/webm", ".jpg": "image/jpeg", ".png": "image/png", ".json": "application/json"}
+
+
+@router.get("/{job_id}/files/{name}", response_class=Response,
+            responses={200: {"content": {m: {} for m in FILE_MEDIA.values()}}})
+def job_file(job_id: int, name: str, session: SessionDep, team: TeamDep, storage: StorageDep) -> Response:
+    """A file a job made, one its result lists under `files` (a render job's video, a probe's thumbnails)."""
+    job = owned(session, Job, job_id, team)
+    if name not in (job.result or {}).get("files", []) or not storage.exists(f"jobs/{job_id}/{name}"):
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"job {job_id} made no file {name!r}")
+    return Response(storage.get_bytes(f"jobs/{job_id}/{name}"),
+                    media_type=FILE_MEDIA.get(Path(name).suffix, "application/octet-stream"),
+                    headers={"Content-Disposition": f'attachment; filename="job-{job_id}-{name}"'})
 
 
 def _snapshot(job_id: int) -> dict | None:
