@@ -71,10 +71,6 @@ def create_app(settings: Settings | None = None, run_embedded_worker: bool | Non
 
     app.add_exception_handler(FormatError, _format_error)
 
-    @app.get("/health", tags=["health"])
-    def health() -> dict[str, str]:
-        return {"status": "ok"}
-
     for router in discover_routers():
         app.include_router(router)
     return app
