@@ -88,6 +88,48 @@ def test_clip_add_list_export(configure: Callable, tiny_kitti: Callable, zip_dir
     assert "bad.mp4" in failed.output and "not a video" in failed.output
 
 
+def _video_frames(path: Path) -> list:
+    import cv2
+
+    capture = cv2.VideoCapture(str(path))
+    frames = [image for ok, image in iter(capture.read, (False, None)) if ok]
+    capture.release()
+    return frames
+
+
+def test_render_draws_a_kitti_folder_and_a_stored_run(configure: Callable, tiny_kitti: Callable, zip_dir: Callable,
+                                                      tmp_path: Path) -> None:
+    from server.db.migrate import upgrade
+    from server.db.models import Clip, TrackBox, TrackRun
+    from server.db.session import session_scope
+
+    upgrade(configure(data_dir=tmp_path / "data").resolved_database_url)
+    root = tiny_kitti(tmp_path / "k", frames=3)
+    _invoke("render", str(root), "--out", str(tmp_path / "labels.webm"))  # the folder's own labels
+    assert [f.shape for f in _video_frames(tmp_path / "labels.webm")] == [(64, 96, 3)] * 3
+    (tmp_path / "mot.txt").write_text("1,5,10,20,20,20,0.9,-1,-1,-1\n3,5,12,20,20,20,0.9,-1,-1,-1\n")
+    _invoke("render", str(root), "--tracks", str(tmp_path / "mot.txt"), "--out", str(tmp_path / "mot.webm"),
+            "--scale", "0.5")
+    assert [f.shape for f in _video_frames(tmp_path / "mot.webm")] == [(32, 48, 3)] * 3
+    (tmp_path / "far.txt").write_text("9,5,10,20,20,20,0.9,-1,-1,-1\n")
+    failed = _invoke("render", str(root), "--tracks", str(tmp_path / "far.txt"), "--out", str(tmp_path / "x.webm"), ok=False)
+    assert "far.txt:1" in failed.output and "frame 9 is outside the clip" in failed.output
+
+    _invoke("team", "create", "render")
+    archive = zip_dir(root, tmp_path / "k.zip")
+    clip_id = int(_invoke("clip", "add", str(archive), "--team", "render").stdout.strip().splitlines()[-1])
+    with session_scope() as session:
+        run = TrackRun(team_id=session.get(Clip, clip_id).team_id, clip_id=clip_id, source="upload", config={})
+        session.add(run)
+        session.flush()
+        session.add(TrackBox(run_id=run.id, frame=1, track_id=4, cls="Car", score=0.9, x1=10, y1=20, x2=40, y2=50))
+        run_id = run.id
+    _invoke("render", f"run:{run_id}", "--out", str(tmp_path / "run.webm"))
+    assert len(_video_frames(tmp_path / "run.webm")) == 3
+    assert "no run 999" in _invoke("render", "run:999", "--out", str(tmp_path / "y.webm"), ok=False).output
+    assert "not a .webm file" in _invoke("render", str(root), "--out", str(tmp_path / "v.mp4"), ok=False).output
+
+
 def _free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))

@@ -4,14 +4,17 @@ to watch or share without the service."""
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Iterator
 
 import cv2
 import numpy as np
 from pydantic import BaseModel, Field
+from sqlalchemy.orm import Session
 
-from model.viz.video import draw_tracks, open_video
+from model.viz.video import Box, video_size, write_video
 from server.clips import frame_key
 from server.db.models import Clip, TrackRun
+from server.storage import Storage
 from worker.jobs.base import JobContext, JobFailed
 from worker.jobs.track import run_boxes
 
@@ -24,40 +27,40 @@ class Params(BaseModel):
     fps: float | None = Field(None, gt=0, le=120, description="frames per second; default: the clip's")
 
 
+def run_frames(session: Session, storage: Storage, run: TrackRun) -> tuple[Clip, Iterator[tuple[np.ndarray, list[Box]]]]:
+    """The run's clip and its frames (decoded from storage one at a time) with the run's boxes on each;
+    JobFailed when the run has no clip to draw on."""
+    clip = session.get(Clip, run.clip_id) if run.clip_id is not None else None
+    if clip is None:
+        raise JobFailed(f"run {run.id} has no clip (uploaded without one, or its clip was deleted): "
+                        "there are no frames to draw its tracks on")
+    by_frame: dict[int, list[Box]] = defaultdict(list)
+    for box in run_boxes(session, run.id):
+        by_frame[box.frame].append((box.track_id, f"{box.track_id} {box.cls}", (box.x1, box.y1, box.x2, box.y2),
+                                    box.interpolated))
+    keys = [frame_key(clip, f) for f in range(clip.num_frames)]
+
+    def frames() -> Iterator[tuple[np.ndarray, list[Box]]]:
+        for frame, key in enumerate(keys):
+            image = cv2.imdecode(np.frombuffer(storage.get_bytes(key), np.uint8), cv2.IMREAD_COLOR)
+            if image is None:
+                raise JobFailed(f"frame {frame} ({key}) cannot be decoded")
+            yield image, by_frame.get(frame, [])
+
+    return clip, frames()
+
+
 def run(ctx: JobContext, params: Params) -> dict:
     with ctx.session() as session:
         track_run = session.get(TrackRun, params.run_id)
         if track_run is None or track_run.team_id != ctx.team_id:
             raise JobFailed(f"run {params.run_id} not found")
-        clip = session.get(Clip, track_run.clip_id) if track_run.clip_id is not None else None
-        if clip is None:
-            raise JobFailed(f"run {params.run_id} has no clip (uploaded without one, or its clip was deleted): "
-                            "there are no frames to draw its tracks on")
-        keys, fps, clip_id = [frame_key(clip, f) for f in range(clip.num_frames)], params.fps or clip.fps, clip.id
-        width, height = clip.width, clip.height
-        size = (max(2, round(width * params.scale)) // 2 * 2, max(2, round(height * params.scale)) // 2 * 2)
-        by_frame = defaultdict(list)
-        for box in run_boxes(session, params.run_id):
-            by_frame[box.frame].append((box.track_id, f"{box.track_id} {box.cls}", (box.x1, box.y1, box.x2, box.y2),
-                                        box.interpolated))
+        clip, frames = run_frames(session, ctx.storage, track_run)
+        clip_id, num_frames, size, fps = clip.id, clip.num_frames, (clip.width, clip.height), params.fps or clip.fps
     name = f"run-{params.run_id}.webm"
-    path = ctx.workdir / name
-    writer = open_video(path, fps, size)
-    scale = np.array([size[0] / width, size[1] / height] * 2)
-    try:
-        for frame, key in enumerate(keys):
-            image = cv2.imdecode(np.frombuffer(ctx.storage.get_bytes(key), np.uint8), cv2.IMREAD_COLOR)
-            if image is None:
-                raise JobFailed(f"frame {frame} ({key}) cannot be decoded")
-            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-            drawn = by_frame.get(frame, [])
-            if drawn:
-                ids, labels, boxes, filled = zip(*drawn)
-                draw_tracks(image, np.array(boxes) * scale, np.array(ids), list(labels), np.array(filled))
-            writer.write(image)
-            ctx.progress((frame + 1) / len(keys), f"drawing frame {frame + 1}/{len(keys)}")
-    finally:
-        writer.release()
-    ctx.storage.put_file(f"jobs/{ctx.job_id}/{name}", path)
-    return {"run_id": params.run_id, "clip_id": clip_id, "frames": len(keys), "fps": fps, "width": size[0],
-            "height": size[1], "files": [name]}
+    written = write_video(ctx.workdir / name, frames, num_frames, size, fps, params.scale,
+                          lambda n: ctx.progress(n / num_frames, f"drawing frame {n}/{num_frames}"))
+    ctx.storage.put_file(f"jobs/{ctx.job_id}/{name}", ctx.workdir / name)
+    width, height = video_size(size, params.scale)
+    return {"run_id": params.run_id, "clip_id": clip_id, "frames": written, "fps": fps, "width": width,
+            "height": height, "files": [name]}
