@@ -450,6 +450,34 @@ def test_clips_are_found_by_name_and_picked_by_a_find_box(browser: object, servi
         assert all(client.delete(f"/v1/clips/{i}").status_code == 204 for i in harbour.values())
 
 
+def test_the_train_form_finds_a_clips_labels_past_the_newest_thousand(browser: object, service: Service) -> None:
+    from server.db.models import Clip, Job
+    from server.db.session import session_scope
+
+    with api(service, service.other_key) as client:
+        team_id = client.get("/v1/team").json()["id"]
+    with session_scope() as session:
+        old, busy = (Clip(team_id=team_id, name=n, source_kind="video", status="ready") for n in ("old", "busy"))
+        session.add_all([old, busy])
+        session.flush()
+        labelled = Job(team_id=team_id, kind="pseudolabel", state="succeeded", clip_id=old.id,
+                       params={"clip_id": old.id, "feature": "sift", "center": "cuboid"}, result={"labels": 7})
+        session.add(labelled)
+        session.flush()
+        session.add_all(Job(team_id=team_id, kind="pseudolabel", state="succeeded", clip_id=busy.id,  # newer, 1000
+                            params={"clip_id": busy.id, "feature": "sift", "center": "cuboid"}, result={"labels": 1})
+                        for _ in range(1000))
+        old_id, labelled_id = old.id, labelled.id
+    page = open_page(browser, service, service.other_key)
+    page.goto(f"/web/jobs.html?kind=train&clip_ids={old_id}")
+    choice = page.get_by_test_id("new-job").get_by_label(f"labels of clip {old_id}")
+    choice.locator(f"option[value='{labelled_id}']").wait_for(state="attached")  # asked for by itself
+    assert "7 labels" in choice.inner_text()
+    with session_scope() as session:
+        session.query(Job).filter(Job.team_id == team_id).delete()
+        session.query(Clip).filter(Clip.team_id == team_id).delete()
+
+
 def test_live_3d_viewer_opens_from_the_clip_page(browser: object, service: Service, clip: dict) -> None:
     page = open_page(browser, service)
     page.goto(f"/web/clip.html?id={clip['id']}")

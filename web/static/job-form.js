@@ -19,22 +19,31 @@ function unwrap(spec) {
   return options.length === 1 ? { ...spec, ...options[0], nullable: true } : spec;
 }
 
+// The newest finished pseudo-label jobs the train form offers; a chosen clip with none among them asks the
+// API for its own.
+const LABEL_JOBS = 1000;
+
+// Finished pseudo-label jobs as each clip's choices: [job id, what it labelled], newest first.
+function labelsByClip(jobs, into = new Map()) {
+  for (const j of jobs) {
+    const text = `job ${j.id} · ${j.params.feature}, ${j.params.center} · ${j.result?.labels ?? "?"} labels · ${when(j.finished_at)}`;
+    into.set(j.clip_id, [...(into.get(j.clip_id) ?? []), [j.id, text]]);
+  }
+  return into;
+}
+
 // The team's rows a parameter may pick, with those the preset names however old they are.
 async function choices(preset) {
   const named = (what) => Object.keys(PICKS).filter((name) => PICKS[name] === what).flatMap((name) => list(preset.get(name)));
   const [clips, runs, models, labels] = await Promise.all([newestAnd("/v1/clips", "clip_id", named("clips")),
     newestAnd("/v1/runs", "run_id", named("runs")), teamModels(),
-    api("/v1/jobs?kind=pseudolabel&state=succeeded&limit=1000")]);
-  const labelJobs = new Map();
-  for (const j of rows(labels)) {
-    const text = `job ${j.id} · ${j.params.feature}, ${j.params.center} · ${j.result?.labels ?? "?"} labels · ${when(j.finished_at)}`;
-    labelJobs.set(j.clip_id, [...(labelJobs.get(j.clip_id) ?? []), [j.id, text]]);
-  }
+    api(`/v1/jobs?kind=pseudolabel&state=succeeded&limit=${LABEL_JOBS}`)]);
   return {
     clips: clips.map((c) => [c.id, `${c.id} · ${c.name} (${c.num_frames} frames)`]),
     runs: runs.map((r) => [r.id, `${r.id} · ${r.source}${r.clip_id != null ? ` of clip ${r.clip_id}` : ""}`]),
     models: models.map((m) => [m.id, `${m.id} · ${m.name}`]),
-    labelJobs,
+    labelJobs: labelsByClip(rows(labels)),
+    labelsComplete: rows(labels).length < LABEL_JOBS,  // else a clip missing from labelJobs is asked for by itself
   };
 }
 
@@ -47,13 +56,22 @@ const option = (value, label, selected) => el("option", { value: String(value), 
 const chosen = (select) => [...select.selectedOptions].map((o) => Number(o.value));
 
 // A train job's labels: per chosen clip, its latest labels or one of its pseudo-label jobs. The list follows
-// the clips' select (clip_ids), and an earlier job's choice is kept clip by clip.
-function labelChoice(clipSelect, labelJobs, earlierClips, earlier) {
+// the clips' select (clip_ids), and an earlier job's choice is kept clip by clip. Unless `complete`, a clip
+// `labelJobs` lacks has its own fetched.
+function labelChoice(clipSelect, labelJobs, complete, earlierClips, earlier) {
   const wanted = new Map(list(earlierClips).map((c, i) => [Number(c), list(earlier)[i]]));
   const box = el("div", { class: "per-clip", "data-field": "pseudolabel_job_ids" });
   let selects = [];
+  const asked = new Set();
   const render = () => {
     const clips = chosen(clipSelect);
+    for (const clip of clips.filter((c) => !complete && !labelJobs.has(c) && !asked.has(c))) {
+      asked.add(clip);
+      api(`/v1/jobs?kind=pseudolabel&state=succeeded&clip_id=${clip}&limit=100`).then((jobs) => {
+        labelJobs.set(clip, labelsByClip(rows(jobs)).get(clip) ?? []);
+        render();
+      }).catch(() => labelJobs.set(clip, []));
+    }
     selects = clips.map((clip) => {
       const keep = selects.find((s) => s.dataset.clip === String(clip))?.value ?? String(wanted.get(clip) ?? "");
       return el("select", { "aria-label": `labels of clip ${clip}`, "data-clip": clip },
@@ -98,7 +116,7 @@ function field(name, spec, required, picks, preset, form) {
   const id = `param-${name}`;
   const given = preset ?? spec.default;
   if (name === "pseudolabel_job_ids" && form.controls.clip_ids) {
-    return labelChoice(form.controls.clip_ids, picks.labelJobs, form.preset.get("clip_ids"), given);
+    return labelChoice(form.controls.clip_ids, picks.labelJobs, picks.labelsComplete, form.preset.get("clip_ids"), given);
   }
   if (PICKS[name]) {
     const batch = name === "clip_id";
