@@ -19,11 +19,12 @@ def _hash(key: str) -> str:
     return hashlib.sha256(key.encode()).hexdigest()
 
 
-def issue_key(session: Session, team: Team, label: str | None = None) -> tuple[ApiKey, str]:
-    """Create a key for `team`; returns its row and the key, which is shown once and cannot be recovered."""
+def issue_key(session: Session, team: Team, label: str | None = None, read_only: bool = False) -> tuple[ApiKey, str]:
+    """Create a key for `team`; returns its row and the key, which is shown once and cannot be recovered.
+    A read-only key reads everything the team has and changes nothing (the API refuses its writes)."""
     prefix = secrets.token_hex(6)
     key = f"p3d_{prefix}_{secrets.token_urlsafe(32)}"
-    row = ApiKey(team_id=team.id, prefix=prefix, key_hash=_hash(key), label=label)
+    row = ApiKey(team_id=team.id, prefix=prefix, key_hash=_hash(key), label=label, read_only=read_only)
     session.add(row)
     session.flush()
     return row, key
@@ -60,15 +61,15 @@ def team_keys(session: Session, team: Team) -> list[ApiKey]:
 
 
 def revoke_key(session: Session, row: ApiKey) -> None:
-    """Revoke one key; the team's last active key is refused (ValueError), since a team with none can
-    only get one back from the CLI, and revoking twice changes nothing."""
+    """Revoke one key; the team's last active key with full access is refused (ValueError), since a team
+    with none can only get one back from the CLI, and revoking twice changes nothing."""
     if row.revoked_at is not None:
         return
     # Locked, so that two revocations at once cannot take a team's last two keys.
     active = session.scalars(select(ApiKey).where(ApiKey.team_id == row.team_id, ApiKey.revoked_at.is_(None))
                              .with_for_update()).all()
-    if list(active) == [row]:
-        raise ValueError(f"key {row.prefix} is the team's last active key: issue another one first")
+    if not row.read_only and [k for k in active if not k.read_only] == [row]:
+        raise ValueError(f"key {row.prefix} is the team's last active key with full access: issue another one first")
     row.revoked_at = utcnow()
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from typing import Annotated, TypeVar
 
-from fastapi import Depends, HTTPException, Response, status
+from fastapi import Depends, HTTPException, Request, Response, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import Select, func, select
 from sqlalchemy.orm import Session
@@ -31,9 +31,9 @@ def db_session() -> Iterator[Session]:
         session.close()
 
 
-def current_key(session: Annotated[Session, Depends(db_session)],
+def reading_key(session: Annotated[Session, Depends(db_session)],
                 credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> ApiKey:
-    """The caller's API key row: the team it belongs to, and which key it is (the keys page marks it)."""
+    """The caller's API key row, read-only or not: the team it belongs to, and which key it is."""
     if credentials is None or credentials.scheme.lower() != "bearer":
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "missing 'Authorization: Bearer <key>' header",
                             headers={"WWW-Authenticate": "Bearer"})
@@ -44,7 +44,20 @@ def current_key(session: Annotated[Session, Depends(db_session)],
     return row
 
 
+def current_key(request: Request, key: Annotated[ApiKey, Depends(reading_key)]) -> ApiKey:
+    """The caller's key, which must be a full one for a request that may change something (any method but
+    GET and HEAD); a route that only reads whatever its method (opening a 3D viewer) takes `reading_key`."""
+    if key.read_only and request.method not in ("GET", "HEAD"):
+        raise HTTPException(status.HTTP_403_FORBIDDEN, f"key {key.prefix} is read-only: it browses the team's "
+                            "clips, jobs, models and runs; uploading, submitting, renaming or deleting takes a full key")
+    return key
+
+
 def current_team(key: Annotated[ApiKey, Depends(current_key)]) -> Team:
+    return key.team
+
+
+def reading_team(key: Annotated[ApiKey, Depends(reading_key)]) -> Team:
     return key.team
 
 
@@ -97,6 +110,7 @@ def page_of(session: Session, query: Select, response: Response, limit: int, off
 
 SessionDep = Annotated[Session, Depends(db_session)]
 TeamDep = Annotated[Team, Depends(current_team)]
+ReadTeamDep = Annotated[Team, Depends(reading_team)]  # read-only keys too, whatever the method
 KeyDep = Annotated[ApiKey, Depends(current_key)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StorageDep = Annotated[Storage, Depends(get_storage)]

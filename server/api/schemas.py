@@ -21,6 +21,8 @@ class TeamOut(Out):
 class KeyIn(BaseModel):
     label: str | None = Field(None, min_length=1, max_length=100,
                               description="which machine or person holds the key, e.g. 'laptop'")
+    read_only: bool = Field(False, description="browse only: the API refuses the key every request but GET "
+                                               "(and opening a 3D viewer)")
 
 
 class KeyInfoOut(Out):
@@ -29,6 +31,7 @@ class KeyInfoOut(Out):
     id: int
     prefix: str = Field(description="the key's first characters after 'p3d_': how to recognise it")
     label: str | None
+    read_only: bool = False
     created_at: datetime
     revoked_at: datetime | None
     current: bool = Field(False, description="the key this request was made with")

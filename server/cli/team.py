@@ -57,7 +57,8 @@ def register(app: typer.Typer) -> None:
     @team.command()
     def key(name: str = typer.Argument(..., help="Team name."),
             label: str | None = typer.Option(None, help="Which machine or person holds the key, e.g. 'laptop'."),
-            revoke_others: bool = typer.Option(False, help="Revoke the team's existing keys first.")) -> None:
+            revoke_others: bool = typer.Option(False, help="Revoke the team's existing keys first."),
+            read_only: bool = typer.Option(False, help="Browse only: the API refuses the key any change.")) -> None:
         """Print a new API key for an existing team (also the way back in for a team with no key left)."""
         from server.auth import issue_key, revoke_keys
         from server.db.session import session_scope
@@ -66,19 +67,20 @@ def register(app: typer.Typer) -> None:
             row = find(session, name)
             if revoke_others:
                 revoke_keys(session, row)
-            new = issue_key(session, row, label)[1]
+            new = issue_key(session, row, label, read_only)[1]
         typer.echo(new)
 
     @team.command()
     def keys(name: str = typer.Argument(..., help="Team name.")) -> None:
-        """The team's keys, newest first: prefix, label, created, and when revoked."""
+        """The team's keys, newest first: prefix, label, access, created, and when revoked."""
         from server.auth import team_keys
         from server.db.session import session_scope
 
         with session_scope() as session:
             for row in team_keys(session, find(session, name)):
                 revoked = f"revoked {row.revoked_at:%Y-%m-%d %H:%M}" if row.revoked_at else "active"
-                typer.echo(f"{row.prefix}\t{row.label or '-'}\t{row.created_at:%Y-%m-%d %H:%M}\t{revoked}")
+                access = "read-only" if row.read_only else "full"
+                typer.echo(f"{row.prefix}\t{row.label or '-'}\t{access}\t{row.created_at:%Y-%m-%d %H:%M}\t{revoked}")
 
     @team.command()
     def revoke(name: str = typer.Argument(..., help="Team name."),

@@ -76,6 +76,7 @@ class ApiKey(Base):
     prefix: Mapped[str] = mapped_column(String(32), unique=True)
     key_hash: Mapped[str] = mapped_column(String(200))
     label: Mapped[str | None] = mapped_column(String(100))  # which machine or person holds it
+    read_only: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())  # browses, changes nothing
     created_at: Mapped[datetime] = _created()
     revoked_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     team: Mapped[Team] = relationship()

@@ -57,10 +57,40 @@ def test_cli_lists_and_revokes_keys(configure: Callable, tmp_path: Path) -> None
     invoke("team", "create", "lab")
     second = invoke("team", "key", "lab", "--label", "annotation station").strip()
     rows = [line.split("\t") for line in invoke("team", "keys", "lab").splitlines()]
-    assert [r[1] for r in rows] == ["annotation station", "-"] and [r[3] for r in rows] == ["active", "active"]
+    assert [r[1] for r in rows] == ["annotation station", "-"] and [r[4] for r in rows] == ["active", "active"]
+    assert [r[2] for r in rows] == ["full", "full"]
     prefix = second.split("_")[1]
     assert rows[0][0] == prefix
     assert invoke("team", "revoke", "lab", prefix).strip() == f"revoked {prefix}"
-    assert invoke("team", "keys", "lab").splitlines()[0].split("\t")[3].startswith("revoked ")
-    assert "last active key" in invoke("team", "revoke", "lab", rows[1][0], ok=False)
+    assert invoke("team", "keys", "lab").splitlines()[0].split("\t")[4].startswith("revoked ")
+    viewer = invoke("team", "key", "lab", "--read-only", "--label", "viewer").strip().split("_")[1]
+    assert invoke("team", "keys", "lab").splitlines()[0].split("\t")[:3] == [viewer, "viewer", "read-only"]
+    assert "last active key" in invoke("team", "revoke", "lab", rows[1][0], ok=False)  # a read-only one is left
     assert "has no key 'nope'" in invoke("team", "revoke", "lab", "nope", ok=False)
+
+
+def test_a_read_only_key_browses_and_changes_nothing(api_client: TestClient, team_key: str, tiny_video,
+                                                     tmp_path: Path) -> None:
+    full = bearer(team_key)
+    made = api_client.post("/v1/team/keys", headers=full, json={"label": "viewer", "read_only": True})
+    assert made.status_code == 201 and made.json()["read_only"], made.text
+    viewer = bearer(made.json()["key"])
+    with open(tiny_video(tmp_path / "v.mp4", frames=2, size=(32, 24)), "rb") as handle:
+        clip = api_client.post("/v1/clips", headers=full, files={"file": ("v.mp4", handle)}).json()
+    assert [c["id"] for c in api_client.get("/v1/clips", headers=viewer).json()] == [clip["id"]]  # it reads
+    assert api_client.get(f"/v1/clips/{clip['id']}/frames/0", headers=viewer).status_code == 200
+    refused = [api_client.patch(f"/v1/clips/{clip['id']}", headers=viewer, json={"name": "x"}),
+               api_client.delete(f"/v1/clips/{clip['id']}", headers=viewer),
+               api_client.post("/v1/jobs", headers=viewer, json={"kind": "probe", "params": {"clip_id": clip["id"]}}),
+               api_client.post("/v1/team/keys", headers=viewer, json={"label": "mine"}),
+               api_client.delete(f"/v1/team/keys/{made.json()['id']}", headers=viewer)]
+    for response in refused:
+        assert response.status_code == 403 and "is read-only" in response.json()["detail"], response.text
+    assert api_client.get(f"/v1/clips/{clip['id']}", headers=full).json()["name"] == clip["name"]  # nothing changed
+    assert api_client.get("/v1/jobs", headers=full).json() == []
+    listed = {k["id"]: k for k in api_client.get("/v1/team/keys", headers=viewer).json()}
+    assert listed[made.json()["id"]]["read_only"] and listed[made.json()["id"]]["current"]
+    own = next(k for k in listed.values() if not k["read_only"])  # the last full key stays, read-only ones aside
+    last = api_client.delete(f"/v1/team/keys/{own['id']}", headers=full)
+    assert last.status_code == 409 and "last active key with full access" in last.json()["detail"]
+    assert api_client.delete(f"/v1/team/keys/{made.json()['id']}", headers=full).status_code == 200

@@ -6,6 +6,7 @@ import asyncio
 import contextlib
 import json
 
+import httpx2
 import pytest
 from websockets.asyncio.client import connect as ws_connect
 from websockets.exceptions import ConnectionClosed
@@ -100,6 +101,10 @@ def test_unauthenticated_or_bad_keys_are_refused(service) -> None:
     refused = _refusal(service.url, None, [json.dumps({"type": "auth", "key": service.key + "x"}), start])
     assert refused == {"type": "error", "code": "unauthorized", "reason": "unknown or revoked API key",
                        "frame": None, "fatal": True}
+    viewer = httpx2.post(service.url + "/v1/team/keys", headers={"Authorization": f"Bearer {service.key}"},
+                         json={"label": "browse", "read_only": True}, timeout=30).json()
+    read_only = _refusal(service.url, {"Authorization": f"Bearer {viewer['key']}"}, [start])
+    assert read_only["code"] == "unauthorized" and "is read-only: streaming takes a full key" in read_only["reason"]
     bad_start = _refusal(service.url, {"Authorization": f"Bearer {service.key}"},
                          [json.dumps({"type": "start", "options": {"alpha_typo": 1}})])
     assert bad_start["code"] == "bad_start" and "alpha_typo" in bad_start["reason"]

@@ -713,6 +713,23 @@ def test_team_page_makes_a_labelled_key_shows_it_once_and_revokes_it(browser: ob
     assert "This browser uses it" in dialogs[1] and "last active key" in dialogs[2]
     assert "revoked" not in own.inner_text()
 
+    page.get_by_label("Key label").fill("wall screen")  # a read-only key: the pages browse with it, change nothing
+    page.get_by_label("Read-only").check()
+    page.get_by_role("button", name="Create key").click()
+    page.locator("tr", has_text="wall screen").filter(has_text="read-only").wait_for()
+    viewer = page.get_by_test_id("new-key").locator("code").inner_text()
+    browsing = open_page(browser, service, viewer)
+    browsing.goto("/web/team.html")
+    browsing.locator("tr", has_text="wall screen").filter(has_text="this browser").wait_for()
+    browsing.get_by_label("Key label").fill("mine")
+    browsing.get_by_role("button", name="Create key").click()
+    browsing.get_by_test_id("error").filter(has_text="is read-only").wait_for()
+    keep(browsing, "team-read-only")
+    with api(service) as client:
+        keys = client.get("/v1/team/keys").json()
+        assert not any(k["label"] == "mine" for k in keys)
+        client.delete(f"/v1/team/keys/{next(k['id'] for k in keys if k['prefix'] == viewer.split('_')[1])}")
+
 
 def test_clip_page_draws_a_runs_boxes(browser: object, service: Service, clip: dict, run: dict) -> None:
     if runs_api_missing(service, run):

@@ -38,6 +38,13 @@ def test_live_viewer(service: Service, clip: dict) -> None:
     assert first.status_code == 200, first.text
     assert again.json() == first.json()  # reused, not a second server
     assert missing.status_code == 404
+    with api(service) as client:  # a read-only key, which browses, opens it too
+        viewer = client.post("/v1/team/keys", json={"label": "browse", "read_only": True}).json()
+    with api(service, viewer["key"]) as client:
+        assert client.post(f"/v1/viewer/clips/{clip['id']}/live").json() == first.json()
+        assert client.delete(f"/v1/team/keys/{viewer['id']}").status_code == 403
+    with api(service) as client:
+        client.delete(f"/v1/team/keys/{viewer['id']}")
     page = httpx2.get(first.json()["url"], timeout=30)
     assert page.status_code == 200 and "<html" in page.text.lower()
 

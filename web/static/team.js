@@ -1,12 +1,13 @@
-// Team: the team's API keys (one per machine or person, labelled), a new key shown once, and revocation.
-import { api, deleteButton, el, setApiKey, shell, when } from "/web/app.js";
+// Team: the team's API keys (one per machine or person, labelled; read-only ones for those who only browse),
+// a new key shown once, and revocation.
+import { api, deleteButton, el, setApiKey, shell, showError, when } from "/web/app.js";
 
 function keyTable(keys, onChanged) {
   return el("table", { class: "data", "data-testid": "key-table" },
-    el("thead", {}, el("tr", {}, ["Prefix", "Label", "Created", "Status", ""].map((h) => el("th", {}, h)))),
+    el("thead", {}, el("tr", {}, ["Prefix", "Label", "Access", "Created", "Status", ""].map((h) => el("th", {}, h)))),
     el("tbody", {}, keys.map((k) => el("tr", { "data-key": k.id },
       el("td", { class: "mono" }, `p3d_${k.prefix}_…`), el("td", {}, k.label ?? "—"),
-      el("td", { class: "muted" }, when(k.created_at)),
+      el("td", {}, k.read_only ? "read-only" : "full"), el("td", { class: "muted" }, when(k.created_at)),
       el("td", {}, k.revoked_at ? `revoked ${when(k.revoked_at)}` : "active", k.current ? el("span", { class: "badge", style: "margin-left:8px" }, "this browser") : null),
       el("td", {}, k.revoked_at ? null : deleteButton(`Key ${k.prefix}`, `/v1/team/keys/${k.id}`,
         `Revoke key p3d_${k.prefix}_… (${k.label ?? "no label"})? It stops working at once.`
@@ -17,19 +18,26 @@ function keyTable(keys, onChanged) {
 function newKeyForm(onCreated) {
   const label = el("input", { type: "text", placeholder: "Label, e.g. laptop (optional)", maxlength: 100, "aria-label": "Key label",
     style: "width:260px" });
+  const readOnly = el("input", { type: "checkbox", "aria-label": "Read-only" });
   const shown = el("div");
   const form = el("form", { class: "inline", onsubmit: async (event) => {
     event.preventDefault();
-    const created = await api("/v1/team/keys", { method: "POST", body: label.value.trim() ? { label: label.value.trim() } : {} });
+    let created;
+    try {
+      created = await api("/v1/team/keys", { method: "POST",
+        body: { ...(label.value.trim() ? { label: label.value.trim() } : {}), read_only: readOnly.checked } });
+    } catch (error) { showError(shown, error); return; }
     form.reset();
     shown.replaceChildren(el("div", { class: "notice", style: "margin-top:10px", "data-testid": "new-key" },
       "Copy this key now: it is shown only this once. ", el("code", { class: "mono" }, created.key), " ",
       el("button", { type: "button", class: "secondary", onclick: () => { setApiKey(created.key); location.reload(); } },
         "Use in this browser")));
     onCreated();
-  } }, label, el("button", { type: "submit" }, "Create key"));
+  } }, label, el("label", { title: "Browses the team's clips, runs and models and opens the 3D viewer; changes nothing" },
+    readOnly, " read-only"), el("button", { type: "submit" }, "Create key"));
   return el("div", { class: "panel" }, el("h2", {}, "New key"),
-    el("p", { class: "muted" }, "One key per machine or person, so that one can be revoked without the others."), form, shown);
+    el("p", { class: "muted" }, "One key per machine or person, so that one can be revoked without the others; "
+      + "a read-only key for those who only browse the tracks."), form, shown);
 }
 
 shell("team", async (main) => {

@@ -36,7 +36,7 @@ from server.api.schemas_streams import (
     encode_frame,
     with_queue_ms,
 )
-from server.auth import team_for_key
+from server.auth import active_key
 from server.config import StreamSettings, stream_settings
 from server.db.models import ModelVersion, TrackRun
 from server.db.session import session_scope
@@ -82,9 +82,14 @@ def protocol() -> dict[str, object]:
 
 
 def _team_id(key: str) -> int | None:
+    """The key's team, None for an unknown or revoked key; a read-only key is refused: a stream runs a model
+    for the team and may save a run."""
     with session_scope() as session:
-        team = team_for_key(session, key)
-        return None if team is None else team.id
+        row = active_key(session, key)
+        if row is not None and row.read_only:
+            raise StreamError(ErrorCode.UNAUTHORIZED, f"key {row.prefix} is read-only: streaming takes a full key",
+                              fatal=True)
+        return None if row is None else row.team_id
 
 
 def _new_run(team_id: int, start: StartMessage) -> int | None:

@@ -47,7 +47,7 @@ def list_keys(session: SessionDep, caller: KeyDep) -> list[KeyInfoOut]:
 @router.post("/team/keys", status_code=status.HTTP_201_CREATED, response_model=KeyOut)
 def new_key(session: SessionDep, caller: KeyDep, body: KeyIn | None = None) -> KeyOut:
     """Another key for the team (shown once), e.g. one per machine, labelled to tell them apart."""
-    row, key = issue_key(session, caller.team, body.label if body else None)
+    row, key = issue_key(session, caller.team, body.label if body else None, body.read_only if body else False)
     session.commit()
     return KeyOut(**_key_info(row, caller).model_dump(), key=key)
 

@@ -12,7 +12,7 @@ from pydantic import BaseModel
 
 import web
 from model.viz.data import SceneData
-from server.api.deps import SessionDep, StorageDep, TeamDep, owned
+from server.api.deps import ReadTeamDep, SessionDep, StorageDep, TeamDep, owned
 from server.db.models import Clip, TrackRun
 from server.viewer import clip_scene, get_viewer_pool, run_scene
 
@@ -75,8 +75,9 @@ def export_scene(kind: Literal["runs", "clips"], obj_id: int, fmt: Literal["vise
 
 @router.post("/v1/viewer/{kind}/{obj_id}/live", tags=["viewer"])
 def open_live_viewer(kind: Literal["runs", "clips"], obj_id: int, request: Request, session: SessionDep,
-                     storage: StorageDep, team: TeamDep) -> LiveViewerOut:
-    """Start (or reuse) an interactive viser server for the scene: timeline, toggles, click for details."""
+                     storage: StorageDep, team: ReadTeamDep) -> LiveViewerOut:
+    """Start (or reuse) an interactive viser server for the scene: timeline, toggles, click for details.
+    A read-only key may: it changes nothing the team has."""
     pool = get_viewer_pool()
     viewer = pool.open(f"{team.id}:{kind}:{obj_id}", _scene(session, storage, team, kind, obj_id))
     host = request.url.hostname if pool.host in ("0.0.0.0", "") else pool.host
