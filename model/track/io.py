@@ -104,15 +104,15 @@ def format_tracks(states: Iterable[TrackState], fmt: str, class_names: dict[int,
     raise ValueError(f"unknown result format {fmt!r} (known: kitti, mot, json)")
 
 
-def cvat_mot_zip(states: Iterable[TrackState], class_names: dict[int, str] | None = None) -> bytes:
-    """Results as CVAT's "MOT 1.1" annotations: `gt/gt.txt` whose class ids are line numbers of
-    `gt/labels.txt`, to correct the tracks in CVAT and upload its export back as the clip's annotations."""
-    names = class_names or {}
-    states = list(states)
-    labels = sorted({names.get(s.cls, "Car") for s in states}) or ["Car"]
+def cvat_mot_zip(boxes: Iterable[tuple[int, int, tuple[float, float, float, float], str]]) -> bytes:
+    """Boxes (0-based frame, track id, x1 y1 x2 y2, class name) as CVAT's "MOT 1.1" annotations: `gt/gt.txt`
+    whose class ids are line numbers of `gt/labels.txt`, to correct the tracks in CVAT and upload its export
+    back as the clip's annotations."""
+    boxes = list(boxes)
+    labels = sorted({cls for *_, cls in boxes}) or ["Car"]
     ids = {name: i for i, name in enumerate(labels, start=1)}
-    rows = [mot.MotRow(s.frame + 1, s.track_id, s.box[0], s.box[1], s.box[2] - s.box[0], s.box[3] - s.box[1], 1.0,
-                       ids[names.get(s.cls, "Car")], 1.0) for s in states]
+    rows = [mot.MotRow(frame + 1, track_id, x1, y1, x2 - x1, y2 - y1, 1.0, ids[cls], 1.0)
+            for frame, track_id, (x1, y1, x2, y2), cls in boxes]
     out = io.BytesIO()
     with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:
         archive.writestr("gt/gt.txt", mot.format_rows(rows, "gt"))

@@ -104,6 +104,14 @@ def test_cvat_mot_export_with_its_images_uploads_as_a_clip(api_client: TestClien
     assert (clip["name"], clip["source_kind"], clip["num_frames"], clip["fps"]) == ("task", "mot", 3, 10.0)
     annotations = api_client.get(f"/v1/clips/{clip['id']}/annotations", headers=auth_headers).json()
     assert [(a["frame"], a["track_id"], a["cls"]) for a in annotations[:2]] == [(0, 1, "Car"), (0, 2, "Pedestrian")]
+    back = api_client.get(f"/v1/clips/{clip['id']}/annotations", headers=auth_headers, params={"format": "cvat"})
+    with zipfile.ZipFile(io.BytesIO(back.content)) as archive:  # the labels as CVAT's zip, in our class names
+        assert archive.read("gt/labels.txt") == b"Car\nPedestrian\n"
+    put = api_client.put(f"/v1/clips/{clip['id']}/annotations", headers=auth_headers, files={"file": ("t.zip", back.content)})
+    assert put.status_code == 200 and put.json()["count"] == 6
+    again = api_client.get(f"/v1/clips/{clip['id']}/annotations", headers=auth_headers).json()
+    assert [(a["frame"], a["track_id"], a["cls"], a["x1"]) for a in again] == [
+        (a["frame"], a["track_id"], a["cls"], a["x1"]) for a in annotations]
 
 
 def test_images_zip_in_natural_order(api_client: TestClient, auth_headers: dict, tmp_path: Path) -> None:

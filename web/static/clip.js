@@ -167,9 +167,9 @@ function labelsBox(clip, message) {
     } catch (error) { showError(message, error); status.textContent = "Not replaced: the old labels stay."; }
   } }, "Replace labels");
   return el("div", {},
-    el("div", { class: "controls" }, ["json", "kitti", "mot"].map((f) => el("button", { class: "secondary", onclick: () =>
-      download(`/v1/clips/${clip.id}/annotations?format=${f}`, `clip${clip.id}-labels.${f === "json" ? "json" : "txt"}`)
-        .catch((e) => showError(message, e)) }, f.toUpperCase()))),
+    el("div", { class: "controls" }, [["json", "json"], ["kitti", "txt"], ["mot", "txt"], ["cvat", "zip"]].map(([f, ext]) =>
+      el("button", { class: "secondary", onclick: () => download(`/v1/clips/${clip.id}/annotations?format=${f}`,
+        `clip${clip.id}-labels.${ext}`).catch((e) => showError(message, e)) }, f.toUpperCase()))),
     el("div", { class: "controls" }, file, upload), status);
 }
 

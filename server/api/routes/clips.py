@@ -141,9 +141,17 @@ def put_annotations(clip_id: int, session: SessionDep, team: TeamDep, settings: 
 
 @router.get("/{clip_id}/annotations")
 def get_annotations(clip_id: int, session: SessionDep, team: TeamDep,
-                    format: Literal["json", "kitti", "mot"] = "json") -> Response:
+                    format: Literal["json", "kitti", "mot", "cvat"] = "json") -> Response:
+    """The clip's labels as JSON, KITTI label_02, MOT gt.txt, or `cvat`: CVAT's MOT 1.1 annotations zip, to
+    correct them in CVAT and upload its export back (PUT)."""
     clip = owned(session, Clip, clip_id, team)
     rows = clips.annotations_of(session, clip)
+    if format == "cvat":
+        from model.track.io import cvat_mot_zip
+
+        return Response(cvat_mot_zip((a.frame, a.track_id, (a.x1, a.y1, a.x2, a.y2), a.cls) for a in rows),
+                        media_type="application/zip",
+                        headers={"Content-Disposition": f'attachment; filename="clip-{clip_id}-cvat.zip"'})
     if format == "kitti":
         return PlainTextResponse("".join(kitti.format_label(clips.to_kitti(a)) + "\n" for a in rows))
     if format == "mot":

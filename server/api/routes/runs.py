@@ -156,11 +156,12 @@ def export_run(run_id: int, session: SessionDep, team: TeamDep,
     CVAT's "MOT 1.1" annotations (gt/gt.txt, gt/labels.txt), whose export after correcting uploads back as
     the clip's annotations (PUT /v1/clips/{id}/annotations)."""
     from model.track.io import cvat_mot_zip
-    from worker.jobs.track import run_states
+    from worker.jobs.track import run_boxes
 
     owned(session, TrackRun, run_id, team)
     _frame_range(frame_from, frame_to)
-    body = (cvat_mot_zip(*run_states(session, run_id, frame_from, frame_to)) if format == "cvat"
+    body = (cvat_mot_zip((b.frame, b.track_id, (b.x1, b.y1, b.x2, b.y2), b.cls)
+                         for b in run_boxes(session, run_id, frame_from, frame_to)) if format == "cvat"
             else _track_file(session, run_id, format, frame_from, frame_to))
     return Response(body, media_type=MEDIA[format],
                     headers={"Content-Disposition": f'attachment; filename="run-{run_id}-{format}.{EXTENSION[format]}"'})
