@@ -31,6 +31,11 @@ def clip_prefix(clip_id: int) -> str:
     return f"clips/{clip_id}/"
 
 
+def detections_key(clip_id: int) -> str:
+    """Where a clip's uploaded detections (DETS.csv, `model.track.io.read_dets_csv`) are kept."""
+    return f"{clip_prefix(clip_id)}detections.csv"
+
+
 def name_holds(text: str) -> ColumnElement[bool]:
     """Clips whose name holds `text`, in any case: LIKE's wildcards in it match only themselves."""
     literal = re.sub(r"([%_\\])", r"\\\1", text)

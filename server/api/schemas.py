@@ -79,6 +79,10 @@ class ReplacedOut(BaseModel):
     count: int
 
 
+class DetectionsOut(ReplacedOut):
+    frames: int = Field(description="frames with at least one detection")
+
+
 class JobIn(BaseModel):
     kind: str = Field(description="pseudolabel, train, track, evaluate, probe, ...")
     params: dict[str, Any] = {}

@@ -170,9 +170,27 @@ def test_clip_labels_download_and_corrected_ones_replace_them(browser: object, s
     page.get_by_role("button", name="Replace labels").click()
     page.get_by_test_id("labels-status").filter(has_text="Replaced with 2 labels.").wait_for()
     page.locator('dl.facts dt:text-is("Labels") + dd:text-is("2")').wait_for()  # reloaded: the new labels
-    keep(page, "clip-labels")
     with api(service) as client:
         assert len(client.get(f"/v1/clips/{corrected['id']}/annotations").json()) == 2
+
+    dets = tmp_path / "dets.csv"  # any detector's boxes of the car, in every frame: tracked without a model
+    dets.write_text("frame,x1,y1,x2,y2,score\n" + "".join(f"{f},{40 + 6 * f},80,{120 + 6 * f},150,0.9\n" for f in range(3)))
+    page.get_by_label("Detections file").set_input_files(str(dets))
+    page.get_by_role("button", name="Replace detections").click()
+    page.get_by_test_id("detections-held").filter(has_text="3 detections in 3 frames (dets.csv)").wait_for()
+    keep(page, "clip-labels")
+    page.get_by_role("link", name="Track them…").click()
+    form = page.get_by_test_id("new-job")
+    form.get_by_label("model_version_id").wait_for()
+    assert page.get_by_test_id("job-kind").input_value() == "track" and form.get_by_label("model_version_id").input_value() == ""
+    form.get_by_label("backfill").check()
+    form.get_by_role("button", name="Submit job").click()
+    page.wait_for_url("**/web/job.html?id=*")
+    page.locator(".badge.succeeded").wait_for()
+    run_id = int(page.get_by_role("link", name=re.compile(r"^Run \d+$")).inner_text().split()[1])
+    with api(service) as client:
+        assert len(client.get(f"/v1/runs/{run_id}/tracks").json()) == 3
+        client.delete(f"/v1/runs/{run_id}")
         client.delete(f"/v1/clips/{corrected['id']}")
 
 

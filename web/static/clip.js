@@ -150,27 +150,43 @@ async function runBoxes(runId, numFrames) {
   return rows(await api(`/v1/runs/${runId}/tracks?frame_from=0&frame_to=${numFrames - 1}`)).map(normalise);
 }
 
-// The clip's labels as files, and corrected ones uploaded in their place (KITTI label_02, MOT gt.txt, JSON,
-// or CVAT's MOT 1.1 export zip); a refused file names its line and field and keeps the old labels. The page
-// reloads on success so that the player draws the new boxes.
-function labelsBox(clip, message) {
-  const file = el("input", { type: "file", accept: ".txt,.json,.zip", "aria-label": "Labels file" });
-  const status = el("span", { class: "muted", "data-testid": "labels-status" });
+// A file that replaces one of the clip's (its labels, its detections) with PUT `path`: a refused file
+// names its line and field and keeps the old one. The page reloads on success, to show the new one.
+function replaceFile(what, path, accept, message) {
+  const file = el("input", { type: "file", accept, "aria-label": `${what} file` });
+  const status = el("span", { class: "muted", "data-testid": `${what.toLowerCase()}-status` });
   const upload = el("button", { class: "secondary", onclick: async () => {
     if (!file.files.length) { status.textContent = "Choose a file first."; return; }
     const form = new FormData();
     form.append("file", file.files[0]);
     try {
-      const done = await api(`/v1/clips/${clip.id}/annotations`, { method: "PUT", body: form });
-      status.textContent = `Replaced with ${done.count} labels.`;
+      const done = await api(path, { method: "PUT", body: form });
+      status.textContent = `Replaced with ${done.count} ${what.toLowerCase()}.`;
       setTimeout(() => location.reload(), 600);
-    } catch (error) { showError(message, error); status.textContent = "Not replaced: the old labels stay."; }
-  } }, "Replace labels");
+    } catch (error) { showError(message, error); status.textContent = `Not replaced: the old ${what.toLowerCase()} stay.`; }
+  } }, `Replace ${what.toLowerCase()}`);
+  return [el("div", { class: "controls" }, file, upload), status];
+}
+
+// The clip's labels as files (CVAT's MOT 1.1 zip among them) and corrected ones uploaded in their place
+// (KITTI label_02, MOT gt.txt, JSON, or CVAT's export zip).
+function labelsBox(clip, message) {
   return el("div", {},
     el("div", { class: "controls" }, [["json", "json"], ["kitti", "txt"], ["mot", "txt"], ["cvat", "zip"]].map(([f, ext]) =>
       el("button", { class: "secondary", onclick: () => download(`/v1/clips/${clip.id}/annotations?format=${f}`,
         `clip${clip.id}-labels.${ext}`).catch((e) => showError(message, e)) }, f.toUpperCase()))),
-    el("div", { class: "controls" }, file, upload), status);
+    ...replaceFile("Labels", `/v1/clips/${clip.id}/annotations`, ".txt,.json,.zip", message));
+}
+
+// Any detector's detections of the clip (DETS.csv), which a track job without a model links.
+function detectionsBox(clip, message) {
+  const held = clip.meta?.detections;
+  return el("div", {},
+    el("div", { class: "muted", "data-testid": "detections-held" }, held
+      ? `${held.count} detections in ${held.frames} frames (${held.file})` : "None: upload a DETS.csv (frame,x1,y1,x2,y2,score[,X,Y,Z][,e0..eN])."),
+    held ? el("div", { class: "controls" }, el("a", { class: "button secondary", href: `/web/jobs.html?kind=track&clip_id=${clip.id}` },
+      "Track them…")) : null,
+    ...replaceFile("Detections", `/v1/clips/${clip.id}/detections`, ".csv", message));
 }
 
 // The clip's latest jobs listed beside it (its pseudo-labels, tracks): enough to see where it stands.
@@ -247,6 +263,7 @@ shell("clips", async (main) => {
           el("dt", {}, "Cameras"), el("dd", {}, (clip.cameras ?? []).map((c) => c.name).join(", ") || "—"),
           el("dt", {}, "Created"), el("dd", {}, when(clip.created_at))),
         el("h2", { style: "margin-top:16px" }, "Labels"), labelsBox(clip, message),
+        el("h2", { style: "margin-top:16px" }, "Detections"), detectionsBox(clip, message),
         el("h2", { style: "margin-top:16px" }, "Jobs"),
         clipJobLinks([clip.id], "one"),
         jobs.length ? el("ul", { "data-testid": "clip-job-list" }, jobs.map((j) => el("li", {},

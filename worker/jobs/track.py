@@ -1,7 +1,8 @@
 """The `track` job: the trained P3DTrack network detects every frame of a stored clip and the online
-tracker (learned scorer) links them; the whole clip is known here, unlike in a stream, so tracks can be
-completed offline (`backfill`, `fill_gaps`: `model.track.gaps`). Results go to a TrackRun and its
-TrackBox rows (a retry replaces this job's earlier run)."""
+tracker (learned scorer) links them, or, without a model, the clip's own uploaded detections are linked
+by the geometric scorer; the whole clip is known here, unlike in a stream, so tracks can be completed
+offline (`backfill`, `fill_gaps`: `model.track.gaps`). Results go to a TrackRun and its TrackBox rows
+(a retry replaces this job's earlier run)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from pydantic import BaseModel, Field, model_validator
 from sqlalchemy import delete, select
 
 from model.track.config import PRESET_HELP, AblationName, PresetName
+from model.track.gaps import fill_gaps
+from server.db.models import Clip, ModelVersion, TrackBox, TrackRun
 from worker.jobs.base import JobContext, JobFailed, load_clip
 
 if TYPE_CHECKING:
@@ -23,7 +26,9 @@ KIND = "track"
 
 class Params(BaseModel):
     clip_id: int
-    model_version_id: int
+    model_version_id: int | None = Field(None, description="the network that detects and associates; none: the "
+                                         "clip's own detections (PUT /v1/clips/{id}/detections), tracked with the "
+                                         "geometric scorer (3D Kalman term where they carry X,Y,Z, embeddings)")
     preset: PresetName = Field("default", description=PRESET_HELP)
     ablation: AblationName | None = Field(None, description="one of the paper's ablation rows (none: the full tracker)")
     settings: dict[str, Any] = Field(default_factory=dict, description="tracker settings overriding the preset")
@@ -43,18 +48,41 @@ class Params(BaseModel):
 
 
 def run(ctx: JobContext, params: Params) -> dict:
-    import cv2
-
-    from model.nets import load_model
-    from model.track import Tracker
-    from model.track.gaps import backfill_tentative, fill_gaps
-    from model.track.learned import LearnedScorer
-    from server.db.models import ModelVersion, TrackBox, TrackRun
-
     try:
         config = params.tracker_config()
     except ValueError as exc:
         raise JobFailed(str(exc)) from exc
+    if params.model_version_id is None:
+        states, names, num_frames, seconds = _track_detections(ctx, params, config)
+    else:
+        states, names, num_frames, seconds = _track_with_model(ctx, params, config)
+    states = fill_gaps(states, params.fill_gaps)
+    ctx.progress(0.92, "saving")
+    with ctx.session() as session:
+        old = select(TrackRun.id).where(TrackRun.job_id == ctx.job_id)
+        session.execute(delete(TrackBox).where(TrackBox.run_id.in_(old)))
+        session.execute(delete(TrackRun).where(TrackRun.job_id == ctx.job_id))
+        run_row = TrackRun(team_id=ctx.team_id, clip_id=params.clip_id, model_version_id=params.model_version_id,
+                           job_id=ctx.job_id, source="job", config=dataclasses.asdict(config))
+        session.add(run_row)
+        session.flush()
+        session.add_all(track_boxes(run_row.id, states, names))
+        run_id = run_row.id
+    ctx.progress(1.0, "done")
+    return {"run_id": run_id, "frames": num_frames, "tracks": len({s.track_id for s in states}),
+            "boxes": len(states), "interpolated": sum(s.interpolated for s in states),
+            "association_fps": num_frames / max(seconds, 1e-9)}
+
+
+def _track_with_model(ctx: JobContext, params: Params, config: TrackerConfig) -> tuple[list, dict[int, str], int, float]:
+    """The network detects each frame and its learned scorer associates (states, class names, frames, CPU s)."""
+    import cv2
+
+    from model.nets import load_model
+    from model.track import Tracker
+    from model.track.gaps import backfill_tentative
+    from model.track.learned import LearnedScorer
+
     ctx.progress(0.0, "materialize")
     seq = load_clip(ctx, params.clip_id)
     with ctx.session() as session:
@@ -78,28 +106,37 @@ def run(ctx: JobContext, params: Params) -> dict:
         if params.backfill:
             tentative += tracker.tentative_states(pose)
         ctx.progress(0.05 + 0.85 * (frame + 1) / len(seq.image_paths), f"tracking frame {frame + 1}/{seq.num_frames}")
-    states = fill_gaps(backfill_tentative(states, tentative), params.fill_gaps)
-    ctx.progress(0.92, "saving")
-    names = dict(enumerate(model.config.classes))
+    return backfill_tentative(states, tentative), dict(enumerate(model.config.classes)), seq.num_frames, seconds
+
+
+def _track_detections(ctx: JobContext, params: Params, config: TrackerConfig) -> tuple[list, dict[int, str], int, float]:
+    """The clip's uploaded detections, with its poses when it has them, through the geometric scorer; they
+    carry no class, so their tracks are named as KITTI's default, Car."""
+    from model.formats.errors import FormatError
+    from model.track import Tracker, track_sequence
+    from model.track.io import read_dets_csv
+    from server.clips import detections_key, poses_of
+
+    ctx.progress(0.0, "read detections")
     with ctx.session() as session:
-        old = select(TrackRun.id).where(TrackRun.job_id == ctx.job_id)
-        session.execute(delete(TrackBox).where(TrackBox.run_id.in_(old)))
-        session.execute(delete(TrackRun).where(TrackRun.job_id == ctx.job_id))
-        run_row = TrackRun(team_id=ctx.team_id, clip_id=params.clip_id, model_version_id=params.model_version_id,
-                           job_id=ctx.job_id, source="job", config=dataclasses.asdict(config))
-        session.add(run_row)
-        session.flush()
-        session.add_all(track_boxes(run_row.id, states, names))
-        run_id = run_row.id
-    ctx.progress(1.0, "done")
-    return {"run_id": run_id, "frames": seq.num_frames, "tracks": len({s.track_id for s in states}),
-            "boxes": len(states), "interpolated": sum(s.interpolated for s in states),
-            "association_fps": seq.num_frames / max(seconds, 1e-9)}
+        clip = session.get(Clip, params.clip_id)
+        if clip is None or clip.team_id != ctx.team_id:
+            raise JobFailed(f"clip {params.clip_id} not found")
+        num_frames, poses = clip.num_frames, poses_of(session, clip)
+    if not ctx.storage.exists(detections_key(params.clip_id)):
+        raise JobFailed(f"clip {params.clip_id} has no detections and no model_version_id was given: upload its "
+                        f"detections (PUT /v1/clips/{params.clip_id}/detections) or name a model")
+    try:
+        by_frame, _ = read_dets_csv(ctx.storage.download(detections_key(params.clip_id), ctx.workdir / "detections.csv"))
+    except FormatError as exc:
+        raise JobFailed(f"clip {params.clip_id}'s detections: {exc}") from exc
+    ctx.progress(0.1, f"tracking {num_frames} frames")
+    states, seconds = track_sequence(Tracker(config), by_frame, num_frames, poses, params.backfill)
+    return states, {0: "Car"}, num_frames, seconds
 
 
 def track_boxes(run_id: int, states, names: dict[int, str]) -> list:
     """TrackBox rows of tracker output (`model.types.TrackState`s)."""
-    from server.db.models import TrackBox
 
     def part(v, i):
         return None if v is None else float(v[i])
@@ -114,8 +151,6 @@ def track_boxes(run_id: int, states, names: dict[int, str]) -> list:
 
 def run_boxes(session, run_id: int, frame_from: int | None = None, frame_to: int | None = None) -> list:
     """A run's TrackBox rows (optionally frames frame_from..frame_to inclusive), by frame and track id."""
-    from server.db.models import TrackBox
-
     query = select(TrackBox).where(TrackBox.run_id == run_id)
     if frame_from is not None:
         query = query.where(TrackBox.frame >= frame_from)

@@ -27,7 +27,7 @@ from server.api.deps import (
     page_of,
     refuse_while_used,
 )
-from server.api.schemas import ClipOut, RenameIn, ReplacedOut
+from server.api.schemas import ClipOut, DetectionsOut, RenameIn, ReplacedOut
 from server.config import Settings
 from server.db.models import Annotation, CameraPose, Clip, TrackRun
 from server.safezip import LimitExceeded
@@ -159,6 +159,39 @@ def get_annotations(clip_id: int, session: SessionDep, team: TeamDep,
     keys = ("frame", "track_id", "cls", "x1", "y1", "x2", "y2", "truncated", "occluded", "score", "visibility",
             "dims", "location", "rotation_y", "moving")
     return Response(json.dumps([{k: getattr(a, k) for k in keys} for a in rows]), media_type="application/json")
+
+
+@router.put("/{clip_id}/detections", response_model=DetectionsOut)
+def put_detections(clip_id: int, session: SessionDep, team: TeamDep, settings: SettingsDep, storage: StorageDep,
+                   file: Annotated[UploadFile, File(description="DETS.csv: frame,x1,y1,x2,y2,score[,X,Y,Z][,e0..eN]")],
+                   ) -> DetectionsOut:
+    """Replace the clip's own detections (any detector's), which a track job without a model tracks; a file
+    with any error changes nothing. The clip's `meta.detections` says how many it holds."""
+    clip = owned(session, Clip, clip_id, team)
+    with tempfile.TemporaryDirectory(prefix="p3d-dets-") as tmp:
+        path = save_upload(file, Path(tmp), settings)
+        count, frames = ingest.check_detections(path, path.name, clip)
+        storage.put_file(clips.detections_key(clip_id), path)
+    clip.meta = {**clip.meta, "detections": {"count": count, "frames": frames, "file": path.name}}
+    session.commit()
+    return DetectionsOut(clip_id=clip_id, count=count, frames=frames)
+
+
+@router.get("/{clip_id}/detections", response_class=PlainTextResponse)
+def get_detections(clip_id: int, session: SessionDep, team: TeamDep, storage: StorageDep) -> PlainTextResponse:
+    owned(session, Clip, clip_id, team)
+    if not storage.exists(clips.detections_key(clip_id)):
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"clip {clip_id} has no detections: PUT a DETS.csv first")
+    return PlainTextResponse(storage.get_bytes(clips.detections_key(clip_id)).decode())
+
+
+@router.delete("/{clip_id}/detections", status_code=status.HTTP_204_NO_CONTENT)
+def delete_detections(clip_id: int, session: SessionDep, team: TeamDep, storage: StorageDep) -> Response:
+    clip = owned(session, Clip, clip_id, team)
+    storage.delete_prefix(clips.detections_key(clip_id))
+    clip.meta = {k: v for k, v in clip.meta.items() if k != "detections"}
+    session.commit()
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
 @router.put("/{clip_id}/calibration", response_model=ReplacedOut)
