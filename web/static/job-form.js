@@ -24,7 +24,8 @@ function unwrap(spec) {
 const LABEL_JOBS = 1000;
 
 // Finished pseudo-label jobs as each clip's choices: [job id, what it labelled], newest first.
-function labelsByClip(jobs, into = new Map()) {
+function labelsByClip(jobs) {
+  const into = new Map();
   for (const j of jobs) {
     const text = `job ${j.id} · ${j.params.feature}, ${j.params.center} · ${j.result?.labels ?? "?"} labels · ${when(j.finished_at)}`;
     into.set(j.clip_id, [...(into.get(j.clip_id) ?? []), [j.id, text]]);
