@@ -598,6 +598,9 @@ def test_a_run_renders_as_a_video_that_plays_on_the_job_page(browser: object, se
         page.get_by_test_id("job-files").get_by_role("button", name="Download").click()
     assert Path(download.value.path()).read_bytes()[:4] == b"\x1a\x45\xdf\xa3"  # a WebM (Matroska) file
     keep(page, "job-render")
+    job_id = int(page.url.rsplit("=", 1)[1])
+    page.goto("/web/jobs.html")  # the jobs list says what the job worked on: the run
+    assert page.locator(f"tr[data-job='{job_id}'] td").nth(2).inner_text() == f"run {run['id']}"
 
 
 def test_models_page_lists_downloads_streams_with_and_deletes_a_model(browser: object, service: Service,

@@ -9,19 +9,23 @@ import { FINAL, cancelButton } from "/web/job-actions.js";
 const POLL_MS = 1500;
 const JOB_LIMIT = 200;
 
-// The clips a job works on: its one clip, or a train job's list.
-const clipsOf = (job) => (job.clip_id != null ? [job.clip_id] : job.params?.clip_ids ?? []);
+// What a job works on, as links: its one clip or a train job's clips, else its runs (render, evaluate).
+function subjectOf(job) {
+  const clips = job.clip_id != null ? [job.clip_id] : job.params?.clip_ids ?? [];
+  const runs = clips.length ? [] : [job.params?.run_id, ...(job.params?.run_ids ?? [])].filter((r) => r != null);
+  const links = [...clips.map((c) => [`/web/clip.html?id=${c}`, String(c)]), ...runs.map((r) => [`/web/run.html?id=${r}`, `run ${r}`])];
+  return links.length ? links.flatMap(([href, text], i) => [i ? ", " : "", el("a", { href, onclick: (e) => e.stopPropagation() }, text)]) : "—";
+}
 
 function jobTable(jobs, refresh) {
   if (!jobs.length) return el("div", { class: "empty" }, "No jobs yet: submit one above, with POST /v1/jobs or with the CLI.");
   return el("table", { class: "data", "data-testid": "job-table" },
-    el("thead", {}, el("tr", {}, ["ID", "Kind", "Clips", "State", "Progress", "Stage", "Created", "Finished", ""]
+    el("thead", {}, el("tr", {}, ["ID", "Kind", "On", "State", "Progress", "Stage", "Created", "Finished", ""]
       .map((h) => el("th", {}, h)))),
     el("tbody", {}, jobs.map((j) => el("tr", { class: "link", "data-job": j.id,
       onclick: () => { location.href = `/web/job.html?id=${j.id}`; } },
     el("td", { class: "mono" }, j.id), el("td", {}, j.kind),
-    el("td", {}, clipsOf(j).length ? clipsOf(j).flatMap((c, i) => [i ? ", " : "", el("a", { href: `/web/clip.html?id=${c}`,
-      onclick: (e) => e.stopPropagation() }, c)]) : "—"),
+    el("td", {}, subjectOf(j)),
     el("td", {}, badge(j.state)),
     el("td", { style: "width:160px" }, progressBar(j.progress, j.state)),
     el("td", {}, j.state === "failed" ? el("span", { style: "color:var(--bad)" }, j.error || j.stage) : j.stage),
