@@ -396,16 +396,12 @@ def parse_annotations(path: Path, filename: str, fmt: AnnotationFormat | None, c
     return [clips.annotation_from_kitti(o) for o in kitti.read_labels(path, clip.num_frames, size)]
 
 
-def check_detections(path: Path, filename: str, clip: Clip) -> tuple[int, int]:
-    """A DETS.csv for an existing clip (every error names its line and field): (detections, frames with
-    any), after checking its frames lie in the clip."""
+def check_detections(path: Path, clip: Clip) -> tuple[int, int]:
+    """A DETS.csv for an existing clip, its frames inside the clip (every error names its line and field):
+    (detections, frames with any)."""
     from model.track.io import read_dets_csv
 
-    by_frame, _ = read_dets_csv(path)  # every row well-formed from here on
-    for lineno, row in enumerate(path.read_text().splitlines()[1:], start=2):
-        if row.strip() and (frame := int(float(row.split(",")[0]))) >= clip.num_frames:
-            raise FormatError(filename, f"frame {frame} is outside the clip (0..{clip.num_frames - 1}; frames are "
-                              "0-based)", lineno, "frame")
+    by_frame, _ = read_dets_csv(path, clip.num_frames)
     return sum(len(d.scores) for d in by_frame.values()), len(by_frame)
 
 

@@ -41,8 +41,9 @@ def check_header(path: Path, header: list[str]) -> tuple[bool, int]:
     return has_center, len(emb)
 
 
-def read_dets_csv(path: str | Path) -> tuple[dict[int, Detections], int]:
-    """Detections per frame and the number of frames (last frame + 1); every error names line and field."""
+def read_dets_csv(path: str | Path, num_frames: int | None = None) -> tuple[dict[int, Detections], int]:
+    """Detections per frame and the number of frames (last frame + 1); every error names line and field.
+    `num_frames` checks the frames against a clip's."""
     path = Path(path)
     with path.open(newline="") as f:
         rows = list(csv.reader(f))
@@ -60,6 +61,9 @@ def read_dets_csv(path: str | Path) -> tuple[dict[int, Detections], int]:
         frame = values[0]
         if frame != int(frame) or frame < 0:
             raise FormatError(path, f"frame must be a non-negative integer, got {row[0].strip()!r}", lineno, "frame")
+        if num_frames is not None and frame >= num_frames:
+            raise FormatError(path, f"frame {int(frame)} is outside the clip (0..{num_frames - 1}; frames are 0-based)",
+                              lineno, "frame")
         if values[3] < values[1]:
             raise FormatError(path, f"x2 ({values[3]}) is left of x1 ({values[1]})", lineno, "x2")
         if values[4] < values[2]:

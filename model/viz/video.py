@@ -36,9 +36,9 @@ def video_size(size: tuple[int, int], scale: float) -> tuple[int, int]:
 
 
 def write_video(path: Path, frames: Iterable[tuple[np.ndarray, list[Box]]], num_frames: int, size: tuple[int, int],
-                fps: float, scale: float = 1.0, progress: Callable[[int], None] | None = None) -> int:
-    """Each (BGR frame of `size`, its boxes) resized to `video_size(size, scale)` and drawn into a WebM at
-    `path`; the frames written, which must be `num_frames`."""
+                fps: float, scale: float = 1.0, progress: Callable[[int], None] | None = None) -> tuple[int, int]:
+    """Each of the `num_frames` (BGR frame of `size`, its boxes) resized to `video_size(size, scale)` and
+    drawn into a WebM at `path`; the video's size."""
     out_size = video_size(size, scale)
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*FOURCC), fps, out_size)
     if not writer.isOpened():
@@ -55,4 +55,4 @@ def write_video(path: Path, frames: Iterable[tuple[np.ndarray, list[Box]]], num_
         writer.release()
     if written != num_frames:
         raise RuntimeError(f"wrote {written} frames of {num_frames}")
-    return written
+    return out_size

@@ -3,26 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import Annotated
 
 import typer
 
-if TYPE_CHECKING:
-    from sqlalchemy.orm import Session
-
-    from server.db.models import Team
-
-
-def _team(session: Session, name: str) -> Team:
-    """The team named `name`, or a usage error naming --team."""
-    from sqlalchemy import select
-
-    from server.db.models import Team
-
-    found = session.scalar(select(Team).where(Team.name == name))
-    if found is None:
-        raise typer.BadParameter(f"no team named {name!r}", param_hint="--team")
-    return found
+from server.cli.team import team_named
 
 
 def register(app: typer.Typer) -> None:
@@ -47,7 +32,7 @@ def register(app: typer.Typer) -> None:
 
         settings = get_settings()
         with new_session() as session, tempfile.TemporaryDirectory(prefix="p3d-add-") as tmp:
-            owner = _team(session, team)
+            owner = team_named(session, team)
             try:
                 typer.echo(f"decoding and checking {path.name} ...", err=True)
                 staged = stage_upload(path, path.name, Path(tmp), settings, sequence, fps)
@@ -71,7 +56,7 @@ def register(app: typer.Typer) -> None:
         from server.db.session import session_scope
 
         with session_scope() as session:
-            query = select(Clip).where(Clip.team_id == _team(session, team).id)
+            query = select(Clip).where(Clip.team_id == team_named(session, team).id)
             for row in session.scalars((query.where(name_holds(find)) if find else query).order_by(Clip.id)):
                 typer.echo(f"{row.id}\t{row.name}\t{row.source_kind}\t{row.num_frames} frames\t{row.width}x{row.height}")
 
@@ -92,7 +77,7 @@ def register(app: typer.Typer) -> None:
             raise typer.BadParameter(error.errors()[0]["msg"], param_hint="NAME") from None
         with session_scope() as session:
             row = session.get(Clip, clip_id)
-            if row is None or row.team_id != _team(session, team).id:
+            if row is None or row.team_id != team_named(session, team).id:
                 raise typer.BadParameter(f"team {team!r} has no clip {clip_id}", param_hint="CLIP_ID")
             row.name = wanted
         typer.echo(f"{clip_id}\t{wanted}")

@@ -20,10 +20,8 @@ def register(app: typer.Typer) -> None:
                                                              "(`make checkpoint` writes one beside the checkpoint)"),
     ) -> None:
         """Register a checkpoint trained outside the service, so track jobs and streams can use it."""
-        from sqlalchemy import select
-
         from model.formats.errors import FormatError
-        from server.db.models import Team
+        from server.cli.team import team_named
         from server.db.session import session_scope
         from server.model_versions import import_checkpoint
         from server.storage import get_storage
@@ -32,9 +30,7 @@ def register(app: typer.Typer) -> None:
         log = checkpoint.parent / "log.jsonl"  # the training's own, beside the checkpoint it wrote
         try:
             with session_scope() as session:
-                owner = session.scalar(select(Team).where(Team.name == team))
-                if owner is None:
-                    raise typer.BadParameter(f"no team named {team!r}", param_hint="--team")
+                owner = team_named(session, team)
                 version = import_checkpoint(session, get_storage(), owner.id, name, checkpoint,
                                             {"recipe": extra} if extra else None, log=log if log.is_file() else None)
                 version_id = version.id  # register_model flushed: the id is known

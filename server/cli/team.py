@@ -12,6 +12,18 @@ if TYPE_CHECKING:
     from server.db.models import Team
 
 
+def team_named(session: Session, name: str, param_hint: str = "--team") -> Team:
+    """The team named `name`, or the CLI's usage error naming it (and the argument that gave it)."""
+    from sqlalchemy import select
+
+    from server.db.models import Team
+
+    row = session.scalar(select(Team).where(Team.name == name))
+    if row is None:
+        raise typer.BadParameter(f"no team named {name!r}", param_hint=param_hint)
+    return row
+
+
 def register(app: typer.Typer) -> None:
     team = typer.Typer(help="Teams and API keys.", no_args_is_help=True)
 
@@ -43,17 +55,6 @@ def register(app: typer.Typer) -> None:
         for team_id, team_name, keys in rows:
             typer.echo(f"{team_id}\t{team_name}\t{keys} key(s)")
 
-    def find(session: Session, name: str) -> Team:
-        """The team named `name`, or the CLI's error naming it."""
-        from sqlalchemy import select
-
-        from server.db.models import Team
-
-        row = session.scalar(select(Team).where(Team.name == name))
-        if row is None:
-            raise typer.BadParameter(f"no team named {name!r}", param_hint="NAME")
-        return row
-
     @team.command()
     def key(name: str = typer.Argument(..., help="Team name."),
             label: str | None = typer.Option(None, help="Which machine or person holds the key, e.g. 'laptop'."),
@@ -64,7 +65,7 @@ def register(app: typer.Typer) -> None:
         from server.db.session import session_scope
 
         with session_scope() as session:
-            row = find(session, name)
+            row = team_named(session, name, "NAME")
             if revoke_others:
                 revoke_keys(session, row)
             new = issue_key(session, row, label, read_only)[1]
@@ -77,7 +78,7 @@ def register(app: typer.Typer) -> None:
         from server.db.session import session_scope
 
         with session_scope() as session:
-            for row in team_keys(session, find(session, name)):
+            for row in team_keys(session, team_named(session, name, "NAME")):
                 revoked = f"revoked {row.revoked_at:%Y-%m-%d %H:%M}" if row.revoked_at else "active"
                 access = "read-only" if row.read_only else "full"
                 typer.echo(f"{row.prefix}\t{row.label or '-'}\t{access}\t{row.created_at:%Y-%m-%d %H:%M}\t{revoked}")
@@ -93,7 +94,7 @@ def register(app: typer.Typer) -> None:
         from server.db.session import session_scope
 
         with session_scope() as session:
-            team_row = find(session, name)
+            team_row = team_named(session, name, "NAME")
             row = session.scalar(select(ApiKey).where(ApiKey.team_id == team_row.id, ApiKey.prefix == prefix))
             if row is None:
                 raise typer.BadParameter(f"team {name!r} has no key {prefix!r} (see `p3dtrack team keys {name}`)",

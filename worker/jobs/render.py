@@ -11,7 +11,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 
-from model.viz.video import Box, video_size, write_video
+from model.viz.video import Box, write_video
 from server.clips import frame_key
 from server.db.models import Clip, TrackRun
 from server.storage import Storage
@@ -58,9 +58,8 @@ def run(ctx: JobContext, params: Params) -> dict:
         clip, frames = run_frames(session, ctx.storage, track_run)
         clip_id, num_frames, size, fps = clip.id, clip.num_frames, (clip.width, clip.height), params.fps or clip.fps
     name = f"run-{params.run_id}.webm"
-    written = write_video(ctx.workdir / name, frames, num_frames, size, fps, params.scale,
-                          lambda n: ctx.progress(n / num_frames, f"drawing frame {n}/{num_frames}"))
+    width, height = write_video(ctx.workdir / name, frames, num_frames, size, fps, params.scale,
+                                lambda n: ctx.progress(n / num_frames, f"drawing frame {n}/{num_frames}"))
     ctx.storage.put_file(f"jobs/{ctx.job_id}/{name}", ctx.workdir / name)
-    width, height = video_size(size, params.scale)
-    return {"run_id": params.run_id, "clip_id": clip_id, "frames": written, "fps": fps, "width": width,
+    return {"run_id": params.run_id, "clip_id": clip_id, "frames": num_frames, "fps": fps, "width": width,
             "height": height, "files": [name]}

@@ -170,7 +170,7 @@ def put_detections(clip_id: int, session: SessionDep, team: TeamDep, settings: S
     clip = owned(session, Clip, clip_id, team)
     with tempfile.TemporaryDirectory(prefix="p3d-dets-") as tmp:
         path = save_upload(file, Path(tmp), settings)
-        count, frames = ingest.check_detections(path, path.name, clip)
+        count, frames = ingest.check_detections(path, clip)
         storage.put_file(clips.detections_key(clip_id), path)
     clip.meta = {**clip.meta, "detections": {"count": count, "frames": frames, "file": path.name}}
     session.commit()
