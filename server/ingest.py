@@ -396,13 +396,13 @@ def parse_annotations(path: Path, filename: str, fmt: AnnotationFormat | None, c
     return [clips.annotation_from_kitti(o) for o in kitti.read_labels(path, clip.num_frames, size)]
 
 
-def check_detections(path: Path, clip: Clip) -> tuple[int, int]:
+def check_detections(path: Path, clip: Clip) -> tuple[int, int, list[str]]:
     """A DETS.csv for an existing clip, its frames inside the clip (every error names its line and field):
-    (detections, frames with any)."""
+    (detections, frames with any, its class names)."""
     from model.track.io import read_dets_csv
 
-    by_frame, _ = read_dets_csv(path, clip.num_frames)
-    return sum(len(d.scores) for d in by_frame.values()), len(by_frame)
+    dets = read_dets_csv(path, clip.num_frames)
+    return sum(len(d.scores) for d in dets.by_frame.values()), len(dets.by_frame), list(dets.class_names.values())
 
 
 def parse_calibration(calib: Path, motion: Path | None, clip: Clip) -> tuple[np.ndarray, np.ndarray | None]:

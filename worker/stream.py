@@ -30,6 +30,7 @@ from sqlalchemy import delete, insert, select
 
 from model.formats.errors import FormatError
 from model.track.config import make_config
+from model.track.io import Columns as DetsColumns
 from model.track.io import check_header as check_dets_header
 from model.track.io import to_detections as dets_from_rows
 from model.track.learned import LearnedScorer
@@ -355,15 +356,15 @@ class WorkerChannel:
         return self.r.hgetall(self.keys.snapshot)
 
 
-def detection_columns(columns: list[str]) -> tuple[bool, int]:
-    """Check a stream's detection columns (a DETS.csv header without `frame`): 3D centres?, embedding size."""
-    return check_dets_header(Path("start message"), ["frame", *columns])
+def detection_columns(columns: list[str]) -> DetsColumns:
+    """Check a stream's detection columns (a DETS.csv header without `frame`): which optional ones it has."""
+    return check_dets_header("start message", ["frame", *columns])
 
 
-def parse_detections(msg: DetectionsMessage, columns: list[str], has_center: bool, emb_dim: int) -> Detections:
-    """One message's rows, in the stream's `columns` (`detection_columns` gives `has_center` and `emb_dim`);
-    FormatError names the frame, the row (as the line) and the column, with the checks `p3dtrack track-dets`
-    applies to a DETS.csv."""
+def parse_detections(msg: DetectionsMessage, columns: list[str], layout: DetsColumns) -> Detections:
+    """One message's rows, in the stream's `columns` (`detection_columns` gives their `layout`; a class is its
+    index in the start message's `classes`); FormatError names the frame, the row (as the line) and the
+    column, with the checks `p3dtrack track-dets` applies to a DETS.csv."""
     where = f"frame {msg.frame}"
     for i, row in enumerate(msg.detections):
         if len(row) != len(columns):
@@ -375,12 +376,15 @@ def parse_detections(msg: DetectionsMessage, columns: list[str], has_center: boo
         i, j = np.argwhere(bad)[0]
         raise FormatError(where, "not a finite number", int(i) + 1, columns[j])
     checks = [(a[:, 2] < a[:, 0], 2, "x2 is left of x1"), (a[:, 3] < a[:, 1], 3, "y2 is above y1")]
-    if has_center:
-        checks.append((a[:, 7] <= 0, 7, "Z must be positive (in front of the camera)"))
+    if layout.has_class:
+        cls = a[:, layout.index("class")]
+        checks.append(((cls < 0) | (cls != np.round(cls)), layout.index("class"), "class must be a class index: 0, 1, ..."))
+    if layout.has_center:
+        checks.append((a[:, layout.index("Z")] <= 0, layout.index("Z"), "Z must be positive (in front of the camera)"))
     for bad_rows, column, message in checks:
         if bad_rows.any():
             raise FormatError(where, message, int(np.argmax(bad_rows)) + 1, columns[column])
-    return dets_from_rows(a, has_center, emb_dim)
+    return dets_from_rows(a, layout)
 
 
 def decode_image(body: bytes, frame: int, intrinsics: Intrinsics | None) -> np.ndarray:
@@ -460,7 +464,7 @@ class StreamSession:
         if header.flags & FLAG_JSON:
             try:
                 msg = DetectionsMessage.model_validate_json(body)
-                dets = parse_detections(msg, self.meta.columns, *self.layout)
+                dets = parse_detections(msg, self.meta.columns, self.layout)
             except (ValidationError, FormatError) as error:
                 raise StreamError(ErrorCode.BAD_DETECTIONS, str(error), header.frame) from None
             pose = None if msg.pose is None else np.asarray(msg.pose, np.float64).reshape(4, 4)

@@ -1,7 +1,8 @@
 """Bring-your-own detections in, tracking results out (KITTI tracking, MOTChallenge, JSON, CVAT's MOT 1.1 zip).
 
-DETS.csv: a header line, then `frame,x1,y1,x2,y2,score` (frame 0-based), optionally `X,Y,Z`
-(3D centre in the camera frame, metres) and `e0..eN` (appearance embedding), in that order.
+DETS.csv: a header line, then `frame,x1,y1,x2,y2,score` (frame 0-based), optionally `class` (the
+detector's class name: its tracks are named so; without it they are KITTI's "Car"), `X,Y,Z` (3D centre in
+the camera frame, metres) and `e0..eN` (appearance embedding), in that order.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import re
 import zipfile
 from collections.abc import Iterable
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -22,41 +24,73 @@ from model.formats.kitti import KittiObject, format_label, parse_float
 from model.types import Detections, TrackState
 
 BASE_COLUMNS = ("frame", "x1", "y1", "x2", "y2", "score")
+CLASS_COLUMN = "class"
 CENTER_COLUMNS = ("X", "Y", "Z")
 
 
-def check_header(path: Path, header: list[str]) -> tuple[bool, int]:
-    """Whether the file has 3D centres, and its embedding size."""
+class Columns(NamedTuple):
+    """Which optional DETS.csv columns a header has, in their fixed order after `score`."""
+
+    has_class: bool
+    has_center: bool
+    emb_dim: int
+
+    def index(self, name: str) -> int:
+        """Where a column is among those after `frame` (a stream's rows and `to_detections`' array)."""
+        return [*BASE_COLUMNS[1:], *([CLASS_COLUMN] if self.has_class else []),
+                *(CENTER_COLUMNS if self.has_center else ())].index(name)
+
+
+def check_header(path: Path | str, header: list[str]) -> Columns:
+    """The optional columns of a header (`frame` first), each misplaced or misnamed one an error naming it."""
     names = [h.strip() for h in header]
     if tuple(names[:6]) != BASE_COLUMNS:
         raise FormatError(path, f"header must start with {','.join(BASE_COLUMNS)}, got {','.join(names[:6])!r}", 1)
-    rest = names[6:]
+    has_class = names[6:7] == [CLASS_COLUMN]
+    rest = names[6 + has_class:]
     has_center = tuple(rest[:3]) == CENTER_COLUMNS
     if not has_center and rest[:1] and rest[0] in CENTER_COLUMNS:
         raise FormatError(path, "3D centre columns must be X,Y,Z together", 1, rest[0])
     emb = rest[3:] if has_center else rest
     for j, name in enumerate(emb):
         if not re.fullmatch(rf"e{j}", name):
-            raise FormatError(path, f"expected column e{j} (embedding columns are e0..eN)", 1, name)
-    return has_center, len(emb)
+            hint = f"{CLASS_COLUMN} comes right after score" if name == CLASS_COLUMN else "embedding columns are e0..eN"
+            raise FormatError(path, f"expected column e{j} ({hint})", 1, name)
+    return Columns(has_class, has_center, len(emb))
 
 
-def read_dets_csv(path: str | Path, num_frames: int | None = None) -> tuple[dict[int, Detections], int]:
-    """Detections per frame and the number of frames (last frame + 1); every error names line and field.
-    `num_frames` checks the frames against a clip's."""
+class DetsFile(NamedTuple):
+    """A DETS.csv read whole: detections per frame, the number of frames (last frame + 1), and the class names
+    by the class index the detections carry (empty without a `class` column)."""
+
+    by_frame: dict[int, Detections]
+    num_frames: int
+    class_names: dict[int, str]
+
+
+def read_dets_csv(path: str | Path, num_frames: int | None = None) -> DetsFile:
+    """Every error names line and field. `num_frames` checks the frames against a clip's. Class names become
+    class indices in order of first appearance."""
     path = Path(path)
     with path.open(newline="") as f:
         rows = list(csv.reader(f))
     if not rows:
         raise FormatError(path, "empty file: expected a header line " + ",".join(BASE_COLUMNS))
-    has_center, emb_dim = check_header(path, rows[0])
     names = [h.strip() for h in rows[0]]
+    columns = check_header(path, names)
+    z = 1 + columns.index("Z") if columns.has_center else None
+    classes: dict[str, int] = {}
     frames: dict[int, list[list[float]]] = {}
     for lineno, row in enumerate(rows[1:], start=2):
         if not row or all(not c.strip() for c in row):
             continue
         if len(row) != len(names):
             raise FormatError(path, f"expected {len(names)} columns, got {len(row)}", lineno)
+        if columns.has_class:
+            class_name = row[len(BASE_COLUMNS)].strip()
+            if not class_name:
+                raise FormatError(path, "empty class name", lineno, CLASS_COLUMN)
+            row = [*row[:len(BASE_COLUMNS)], str(classes.setdefault(class_name, len(classes))), *row[len(BASE_COLUMNS) + 1:]]
         values = [parse_float(path, lineno, name, token.strip()) for name, token in zip(names, row)]
         frame = values[0]
         if frame != int(frame) or frame < 0:
@@ -68,18 +102,22 @@ def read_dets_csv(path: str | Path, num_frames: int | None = None) -> tuple[dict
             raise FormatError(path, f"x2 ({values[3]}) is left of x1 ({values[1]})", lineno, "x2")
         if values[4] < values[2]:
             raise FormatError(path, f"y2 ({values[4]}) is above y1 ({values[2]})", lineno, "y2")
-        if has_center and values[8] <= 0:
-            raise FormatError(path, f"Z must be positive (in front of the camera), got {values[8]}", lineno, "Z")
+        if z is not None and values[z] <= 0:
+            raise FormatError(path, f"Z must be positive (in front of the camera), got {values[z]}", lineno, "Z")
         frames.setdefault(int(frame), []).append(values[1:])
     if not frames:
         raise FormatError(path, "no detections after the header")
-    return {f: to_detections(np.array(v), has_center, emb_dim) for f, v in frames.items()}, max(frames) + 1
+    by_frame = {f: to_detections(np.array(v), columns) for f, v in frames.items()}
+    return DetsFile(by_frame, max(frames) + 1, {i: name for name, i in classes.items()})
 
 
-def to_detections(a: np.ndarray, has_center: bool, emb_dim: int) -> Detections:
-    centers = a[:, 5:8] if has_center else None
-    embeddings = a[:, a.shape[1] - emb_dim:].astype(np.float32) if emb_dim else None
-    return Detections(a[:, :4], a[:, 4], centers=centers, embeddings=embeddings)
+def to_detections(a: np.ndarray, columns: Columns) -> Detections:
+    """Rows of the columns after `frame` (the class as its index), a DETS.csv's or a stream's, as one frame's
+    Detections."""
+    classes = a[:, columns.index(CLASS_COLUMN)].astype(np.int64) if columns.has_class else np.zeros(len(a), np.int64)
+    centers = a[:, columns.index("X"):columns.index("X") + 3] if columns.has_center else None
+    embeddings = a[:, a.shape[1] - columns.emb_dim:].astype(np.float32) if columns.emb_dim else None
+    return Detections(a[:, :4], a[:, 4], classes, centers=centers, embeddings=embeddings)
 
 
 def empty_detections(like: Detections | None) -> Detections:

@@ -12,7 +12,7 @@ from sqlalchemy.orm import Session
 
 from server.auth import active_key
 from server.config import Settings, get_settings
-from server.db.models import JOB_FINAL_STATES, ApiKey, Clip, Job, ModelVersion, Team, TrackRun
+from server.db.models import JOB_FINAL_STATES, ApiKey, Job, Team
 from server.db.session import new_session
 from server.storage import Storage, get_storage
 
@@ -71,19 +71,6 @@ def owned(session: Session, model: type[T], obj_id: int, team: Team) -> T:
 
 # Job params that name the team's rows, and the table of each: checked at submission (another team's id is a
 # 404, not a failed job) and read before a delete (a row an unfinished job names is refused).
-PARAM_ROWS = {"clip_id": Clip, "clip_ids": Clip, "model_version_id": ModelVersion, "init_model_version_id": ModelVersion,
-              "run_id": TrackRun, "run_ids": TrackRun, "pseudolabel_job_ids": Job}
-
-
-def named_ids(params: dict, model: type) -> list[int]:
-    """The ids of `model`'s rows that a job's params name, in the params' order."""
-    ids: dict[int, None] = {}
-    for key, table in PARAM_ROWS.items():
-        values = params.get(key) if table is model else None
-        ids.update((v, None) for v in (values if isinstance(values, list) else [values]) if isinstance(v, int))
-    return list(ids)
-
-
 # The OpenAPI entry of that refusal, for the routes that delete what a job may use.
 IN_USE = {409: {"description": "an unfinished job of the team uses it; the detail names each such job"}}
 

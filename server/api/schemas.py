@@ -16,6 +16,8 @@ class TeamOut(Out):
     id: int
     name: str
     created_at: datetime
+    read_only: bool = Field(False, description="whether the key of this request is read-only (the pages hide "
+                            "what it may not do)")
 
 
 class KeyIn(BaseModel):
@@ -81,6 +83,8 @@ class ReplacedOut(BaseModel):
 
 class DetectionsOut(ReplacedOut):
     frames: int = Field(description="frames with at least one detection")
+    classes: list[str] = Field(description="the file's class names (its `class` column), in order of appearance; "
+                               "empty without one (the tracks are then named Car)")
 
 
 class JobIn(BaseModel):

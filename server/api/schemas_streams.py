@@ -133,13 +133,14 @@ class StartMessage(BaseModel):
     classes: list[str] = Field(default_factory=list, description="class names by index, for saved runs")
     columns: list[str] = Field(["x1", "y1", "x2", "y2", "score"], description=(
         "bring-your-own mode: the detection columns, as a `p3dtrack track-dets` DETS.csv header without "
-        "`frame`: x1,y1,x2,y2,score then optionally X,Y,Z and e0..eN"))
+        "`frame`: x1,y1,x2,y2,score then optionally class (an index into `classes`), X,Y,Z and e0..eN"))
     resume: str | None = Field(None, description="resume token from an earlier `started` message")
 
 
 class DetectionsMessage(BaseModel):
     """Bring-your-own mode: one frame's detections, each row in the stream's `columns` (a DETS.csv header
-    of `p3dtrack track-dets` without `frame`: x1, y1, x2, y2, score, then optionally X, Y, Z, e0..eN)."""
+    of `p3dtrack track-dets` without `frame`: x1, y1, x2, y2, score, then optionally class (as its index), X,
+    Y, Z, e0..eN)."""
 
     type: Literal["frame"]
     frame: int = Field(ge=0, lt=2**32)

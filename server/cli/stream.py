@@ -79,22 +79,25 @@ class StreamClient:
         await self.ws.close()
 
 
-def dets_frames(path: Path) -> tuple[list[str], Iterator[tuple[int, list[list[float]]]]]:
-    """A DETS.csv of `p3dtrack track-dets`: its columns after `frame`, and every frame's rows in them."""
-    from model.track.io import read_dets_csv
+def dets_frames(path: Path) -> tuple[list[str], list[str], Iterator[tuple[int, list[list[float]]]]]:
+    """A DETS.csv of `p3dtrack track-dets`: its columns after `frame` (a class as its index), its class names
+    by index, and every frame's rows in those columns."""
+    from model.track.io import BASE_COLUMNS, CENTER_COLUMNS, CLASS_COLUMN, read_dets_csv
 
-    by_frame, num_frames = read_dets_csv(path)
-    with path.open() as f:
-        columns = [c.strip() for c in f.readline().split(",")][1:]
+    by_frame, num_frames, class_names = read_dets_csv(path)
+    like, with_class = next(iter(by_frame.values())), bool(class_names)
+    columns = [*BASE_COLUMNS[1:], *([CLASS_COLUMN] if with_class else []), *(CENTER_COLUMNS if like.centers is not None else ()),
+               *(f"e{j}" for j in range(0 if like.embeddings is None else like.embeddings.shape[1]))]
 
     def rows(frame: int) -> list[list[float]]:
         dets = by_frame.get(frame)
         if dets is None:
             return []
-        parts = [dets.boxes, dets.scores[:, None]] + [a for a in (dets.centers, dets.embeddings) if a is not None]
+        parts = [dets.boxes, dets.scores[:, None]] + ([dets.classes[:, None]] if with_class else [])
+        parts += [a for a in (dets.centers, dets.embeddings) if a is not None]
         return np.hstack(parts).astype(float).round(4).tolist()
 
-    return columns, ((f, rows(f)) for f in range(num_frames))
+    return columns, [class_names[i] for i in range(len(class_names))], ((f, rows(f)) for f in range(num_frames))
 
 
 def _images(source: Path) -> Iterator[tuple[bytes, float]]:
@@ -192,7 +195,7 @@ def register(app: typer.Typer) -> None:
                                                    "takes frames for folders and DETS.csv."),
                save: bool = typer.Option(False, help="Save the stream as a TrackRun."),
                classes: str = typer.Option("", help="Class names by index for the saved run, e.g. Car,Pedestrian "
-                                                    "(default: the model's)."),
+                                                    "(default: the model's, or a DETS.csv's class column)."),
                resume: str = typer.Option(None, help="Resume token of an interrupted stream: continue it, with "
                                                      "the same track ids, from the frame after its last answer."),
                quiet: bool = typer.Option(False, help="Only print the live statistics.")) -> None:
@@ -212,7 +215,8 @@ def register(app: typer.Typer) -> None:
             if model_version is not None:
                 raise typer.BadParameter("a DETS.csv brings its own detections: drop --model-version")
             try:
-                start["columns"], frames = dets_frames(source)
+                start["columns"], named, frames = dets_frames(source)
+                start["classes"] = start["classes"] or named
             except FormatError as error:
                 raise typer.BadParameter(str(error)) from None
         else:

@@ -37,7 +37,7 @@ def tracker_config(config: str, ablation: str | None, settings: list[str]):
 def register(app: typer.Typer) -> None:
     @app.command("track-dets")
     def track_dets(
-        dets: Path = typer.Option(..., "--dets", help="DETS.csv: frame,x1,y1,x2,y2,score[,X,Y,Z][,e0..eN]"),
+        dets: Path = typer.Option(..., "--dets", help="DETS.csv: frame,x1,y1,x2,y2,score[,class][,X,Y,Z][,e0..eN]"),
         out: Path = typer.Option(..., "--out", help="result file"),
         fmt: OutFormat = typer.Option(OutFormat.kitti, "--format", help="kitti, mot (1-based frames) or json"),
         calib: Path = typer.Option(None, "--calib", help="KITTI calib file (with --oxts: camera poses)"),
@@ -62,7 +62,7 @@ def register(app: typer.Typer) -> None:
             raise typer.BadParameter("give either --calib/--oxts or --poses, not both")
         try:
             cfg = tracker_config(config, ablation, settings)
-            by_frame, num_frames = read_dets_csv(dets)
+            by_frame, num_frames, class_names = read_dets_csv(dets)
             pose_array = None
             if oxts is not None:
                 pose_array = oxts_to_poses(read_oxts(oxts), read_calib(calib))
@@ -77,7 +77,7 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(format_tracks(states, fmt.value))
+        out.write_text(format_tracks(states, fmt.value, class_names))
         tracks = len({s.track_id for s in states})
         filled = sum(s.interpolated for s in states)
         typer.echo(f"{tracks} tracks, {len(states)} boxes ({filled} filled in gaps) over {num_frames} frames "
@@ -97,6 +97,7 @@ def register(app: typer.Typer) -> None:
         """Run the `track` job on a stored clip now, in this process; results go to a new TrackRun."""
         from server.db.models import Job
         from server.db.session import session_scope
+        from server.jobs import new_job
         from worker.jobs.track import Params
         from worker.runner import execute_job
 
@@ -108,8 +109,7 @@ def register(app: typer.Typer) -> None:
         params = Params(clip_id=clip, model_version_id=model, settings=dataclasses.asdict(cfg), fill_gaps=gaps,
                         backfill=backfill)
         with session_scope() as session:
-            job = Job(team_id=team, kind="track", params=params.model_dump(), clip_id=clip)
-            session.add(job)
+            job = new_job(session, team, "track", params.model_dump())
             session.flush()
             job_id = job.id
         execute_job(job_id)

@@ -169,6 +169,16 @@ class Job(Base):
     started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))  # set while running
+    clip_links: Mapped[list[JobClip]] = relationship(cascade="all, delete-orphan", passive_deletes=True)
+
+
+class JobClip(Base):
+    """One clip a job works on: the clip its params name, each of a train job's clips, or the clip of a run it
+    renders or evaluates (`server.jobs.clips_worked_on`)."""
+
+    __tablename__ = "job_clip"
+    job_id: Mapped[int] = mapped_column(_fk("job.id"), primary_key=True)
+    clip_id: Mapped[int] = mapped_column(_fk("clip.id"), primary_key=True, index=True)
 
 
 class PseudoLabel(Base):

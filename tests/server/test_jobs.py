@@ -232,3 +232,29 @@ def test_a_redelivered_job_is_left_to_its_live_worker(embedded_env: Settings, ma
     with session_scope() as session:
         job = session.get(Job, job_id)
         assert job.attempts == 2 and "clip 12345 not found" in job.error
+
+
+def test_a_clip_lists_every_job_on_it(api_client: TestClient, auth_headers: dict, run_job: Callable,
+                                      tiny_video: Callable, tmp_path: Path) -> None:
+    """`?clip_id=` finds a train job among its clips and a render of one of the clip's runs, not only the jobs
+    whose one clip it is; deleting the clip (once they have ended) unlinks them."""
+    first, second = (_clip(api_client, auth_headers, tiny_video(tmp_path / f"{n}.mp4")) for n in "ab")
+    probe = run_job(api_client, auth_headers, "probe", {"clip_id": first})
+    train = run_job(api_client, auth_headers, "train", {"clip_ids": [first, second]})
+    with session_scope() as session:
+        run = TrackRun(team_id=session.get(Job, probe["id"]).team_id, clip_id=second, source="upload")
+        session.add(run)
+        session.flush()
+        run_id = run.id
+    render = run_job(api_client, auth_headers, "render", {"run_id": run_id})
+
+    def listed(clip_id: int) -> list[int]:
+        response = api_client.get(f"/v1/jobs?clip_id={clip_id}", headers=auth_headers)
+        assert response.headers["x-total-count"] == str(len(response.json()))
+        return [job["id"] for job in response.json()]
+
+    assert (train["state"], render["state"]) == ("failed", "succeeded")  # no labels; a run without boxes draws frames
+    assert listed(first) == [train["id"], probe["id"]]
+    assert listed(second) == [render["id"], train["id"]]
+    assert api_client.delete(f"/v1/clips/{second}", headers=auth_headers).status_code == 204
+    assert listed(second) == [] and listed(first) == [train["id"], probe["id"]]

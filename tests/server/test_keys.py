@@ -79,6 +79,7 @@ def test_a_read_only_key_browses_and_changes_nothing(api_client: TestClient, tea
         clip = api_client.post("/v1/clips", headers=full, files={"file": ("v.mp4", handle)}).json()
     assert [c["id"] for c in api_client.get("/v1/clips", headers=viewer).json()] == [clip["id"]]  # it reads
     assert api_client.get(f"/v1/clips/{clip['id']}/frames/0", headers=viewer).status_code == 200
+    assert [api_client.get("/v1/team", headers=h).json()["read_only"] for h in (viewer, full)] == [True, False]
     refused = [api_client.patch(f"/v1/clips/{clip['id']}", headers=viewer, json={"name": "x"}),
                api_client.delete(f"/v1/clips/{clip['id']}", headers=viewer),
                api_client.post("/v1/jobs", headers=viewer, json={"kind": "probe", "params": {"clip_id": clip["id"]}}),

@@ -59,13 +59,20 @@ def test_upgrading_keeps_the_rows(backend: str, tmp_path: Path, request: pytest.
                           "VALUES (1, 'image_02', 1, 1, 2, 2, 4, 4, '[]')"))
         conn.execute(text("INSERT INTO job (team_id, kind, state, progress, stage, attempts, params, clip_id, "
                           "created_at) VALUES (1, 'probe', 'queued', 0, 'queued', 0, '{}', 1, CURRENT_TIMESTAMP)"))
+        conn.execute(text("INSERT INTO track_run (id, team_id, clip_id, source, config, created_at) "
+                          "VALUES (1, 1, 1, 'job', '{}', CURRENT_TIMESTAMP)"))
+        for kind, params in (("train", '{"clip_ids": [7, 1]}'), ("render", '{"run_id": 1}'), ("probe", '{"clip_id": 7}')):
+            conn.execute(text("INSERT INTO job (team_id, kind, state, progress, stage, attempts, params, created_at) "
+                              f"VALUES (1, '{kind}', 'queued', 0, 'queued', 0, '{params}', CURRENT_TIMESTAMP)"))
     upgrade(url)
+    with engine.connect() as conn:  # 0007 links the jobs before it to the clips they work on, those still stored
+        assert conn.execute(text("SELECT job_id, clip_id FROM job_clip ORDER BY job_id")).all() == [(1, 1), (2, 1), (3, 1)]
     downgrade(url, "0001")
     upgrade(url)
     with engine.connect() as conn:
         counts = [conn.execute(text(f"SELECT count(*) FROM {t}")).scalar() for t in ("team", "clip", "camera", "job")]
     engine.dispose()
-    assert counts == [1, 1, 1, 1]
+    assert counts == [1, 1, 1, 4]
     if backend == "postgres":
         with admin.connect() as conn:
             conn.execute(text(f'DROP DATABASE "{tmp_path.name[:40]}" WITH (FORCE)'))

@@ -12,6 +12,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from model.formats.errors import FormatError
 from server.api.schemas_streams import FLAG_JSON, encode_frame
 from server.cli import app as cli
 from tests.stream.helpers import answers, connect, frames_answered, rows
@@ -91,6 +92,33 @@ def test_the_cli_streams_a_dets_csv_and_prints_tracks(service, tmp_path) -> None
     assert stats["frames"] == 6 and stats["dropped"] == 0 and stats["p50_ms"] > 0
     refused = CliRunner().invoke(cli, ["stream", str(dets), "--url", service.url, "--key", "p3d_no_key"])
     assert refused.exit_code != 0 and "unauthorized" in refused.output
+
+
+def test_a_dets_csv_class_column_names_the_saved_runs_tracks(service, tmp_path) -> None:
+    """`class` names travel as indices with the start message's `classes`, and name the saved run's boxes;
+    a stream's class that is not an index is refused with its frame, row and column."""
+    from sqlalchemy import func, select
+
+    from server.api.schemas_streams import DetectionsMessage
+    from server.db.models import TrackBox, TrackRun
+    from server.db.session import session_scope
+    from worker.stream import detection_columns, parse_detections
+
+    lines = ["frame,x1,y1,x2,y2,score,class,X,Y,Z"]
+    for f in range(6):
+        lines += [",".join(str(v) for v in [f, *row[:5], name, *row[5:]]) for row, name in zip(rows(f, 2), ("Van", "Cyclist"))]
+    dets = tmp_path / "dets.csv"
+    dets.write_text("\n".join(lines) + "\n")
+    result = CliRunner().invoke(cli, ["stream", str(dets), "--url", service.url, "--key", service.key, "--save"])
+    assert result.exit_code == 0, result.output
+    with session_scope() as session:
+        run_id = session.scalar(select(func.max(TrackRun.id)).where(TrackRun.source == "stream"))
+        named = dict(session.execute(select(TrackBox.track_id, TrackBox.cls).where(TrackBox.run_id == run_id).distinct()).all())
+    assert named == {1: "Van", 2: "Cyclist"}
+    columns = ["x1", "y1", "x2", "y2", "score", "class"]
+    message = DetectionsMessage(type="frame", frame=3, detections=[[1, 2, 3, 4, 0.9, 0], [1, 2, 3, 4, 0.9, 1.5]])
+    with pytest.raises(FormatError, match="frame 3:2: field 'class': class must be a class index"):
+        parse_detections(message, columns, detection_columns(columns))
 
 
 def test_the_cli_resumes_an_interrupted_stream(service, tmp_path, run) -> None:

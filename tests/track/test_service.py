@@ -225,13 +225,15 @@ def test_a_clips_own_detections_are_tracked_without_a_model(api_client: TestClie
     url = f"/v1/clips/{clip['id']}/detections"
     failed = run_job(api_client, auth_headers, "track", {"clip_id": clip["id"]})  # neither detections nor a model
     assert failed["state"] == "failed" and f"PUT /v1/clips/{clip['id']}/detections" in failed["error"]
-    dets = "frame,x1,y1,x2,y2,score,X,Y,Z\n" + "".join(
-        f"{o.frame},{o.bbox[0]},{o.bbox[1]},{o.bbox[2]},{o.bbox[3]},0.9,{o.center_3d[0]},{o.center_3d[1]},{o.center_3d[2]}\n"
+    dets = "frame,x1,y1,x2,y2,score,class,X,Y,Z\n" + "".join(  # the detector's class names its tracks
+        f"{o.frame},{o.bbox[0]},{o.bbox[1]},{o.bbox[2]},{o.bbox[3]},0.9,Van,{o.center_3d[0]},{o.center_3d[1]},{o.center_3d[2]}\n"
         for o in labels)
     put = api_client.put(url, headers=auth_headers, files={"file": ("dets.csv", dets.encode())})
-    assert put.status_code == 200 and put.json() == {"clip_id": clip["id"], "count": len(labels), "frames": 6}, put.text
+    assert put.status_code == 200, put.text
+    assert put.json() == {"clip_id": clip["id"], "count": len(labels), "frames": 6, "classes": ["Van"]}
     assert api_client.get(f"/v1/clips/{clip['id']}", headers=auth_headers).json()["meta"]["detections"]["count"] == 6
-    for bad, line, field in ((dets + "9,1,1,5,5,0.5,0,0,10\n", 8, "frame"), ("frame,x1,y1\n", 1, None)):
+    for bad, line, field in ((dets + "9,1,1,5,5,0.5,Van,0,0,10\n", 8, "frame"), ("frame,x1,y1\n", 1, None),
+                             (dets + "2,1,1,5,5,0.5, ,0,0,10\n", 8, "class")):
         refused = api_client.put(url, headers=auth_headers, files={"file": ("dets.csv", bad.encode())})
         assert refused.status_code == 422, refused.text
         assert (refused.json()["detail"]["line"], refused.json()["detail"]["field"]) == (line, field)
@@ -240,7 +242,7 @@ def test_a_clips_own_detections_are_tracked_without_a_model(api_client: TestClie
     job = run_job(api_client, auth_headers, "track", {"clip_id": clip["id"], "backfill": True})
     assert job["state"] == "succeeded", job.get("error")
     boxes = api_client.get(f"/v1/runs/{job['result']['run_id']}/tracks", headers=auth_headers).json()
-    assert job["result"]["tracks"] == 1 and len(boxes) == 6 and {b["cls"] for b in boxes} == {"Car"}
+    assert job["result"]["tracks"] == 1 and len(boxes) == 6 and {b["cls"] for b in boxes} == {"Van"}
     assert [round(b["x1"], 2) for b in boxes] == [round(o.bbox[0], 2) for o in labels]
     assert all(b["cz"] is not None for b in boxes)  # the detections' 3D centres, through the 3D Kalman filter
     assert api_client.delete(url, headers=auth_headers).status_code == 204

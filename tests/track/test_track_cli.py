@@ -32,6 +32,8 @@ def write_dets(path: Path, frames: int = 8) -> Path:
     (HEADER + "0,1,2,30,40,0.9,0,0,-3,1,0\n", "dets.csv:2: field 'Z': Z must be positive"),
     ("frame,x1,y1,x2,y2,score,X,Y\n", "dets.csv:1: field 'X'"),
     ("frame,x1,y1,x2,y2,score,e0,e2\n", "dets.csv:1: field 'e2'"),
+    ("frame,x1,y1,x2,y2,score,class\n0,1,2,3,4,0.9,\n", "dets.csv:2: field 'class'"),
+    ("frame,x1,y1,x2,y2,score,class\n0,1,2,3,4,0.9\n", "dets.csv:2"),
     (HEADER, "no detections"),
 ])
 def test_malformed_detection_files_name_line_and_field(tmp_path: Path, body: str, where: str):
@@ -44,7 +46,7 @@ def test_malformed_detection_files_name_line_and_field(tmp_path: Path, body: str
 
 def test_track_dets_writes_kitti_and_mot(tmp_path: Path):
     dets = write_dets(tmp_path / "dets.csv")
-    by_frame, frames = read_dets_csv(dets)
+    by_frame, frames, _ = read_dets_csv(dets)
     assert frames == 8 and by_frame[3].centers.shape == (1, 3) and by_frame[3].embeddings.shape == (1, 2)
     poses = np.tile(np.eye(4), (8, 1, 1))
     write_poses(tmp_path / "poses.txt", poses)
@@ -152,3 +154,16 @@ def test_track_dets_backfills_a_tracks_first_frames(tmp_path: Path):
         rows = json.loads((tmp_path / "res.json").read_text())
         assert [r["frame"] for r in rows] == list(range(first, 10)) and not any(r["interpolated"] for r in rows)
     assert rows[0]["box"] == [110.0, 100.0, 170.0, 160.0]
+
+
+def test_track_dets_names_tracks_by_the_class_column(tmp_path: Path):
+    """A detector's class names its tracks (in KITTI and JSON results); the class is not matched on."""
+    dets = tmp_path / "dets.csv"
+    dets.write_text("frame,x1,y1,x2,y2,score,class\n" + "".join(
+        f"{f},{100 + 5 * f},100,{160 + 5 * f},160,0.9,Pedestrian\n{f},400,90,440,200,0.8,Cyclist\n" for f in range(6)))
+    read = read_dets_csv(dets)
+    assert read.class_names == {0: "Pedestrian", 1: "Cyclist"} and read.by_frame[2].classes.tolist() == [0, 1]
+    out = CliRunner().invoke(app, ["track-dets", "--dets", str(dets), "--out", str(tmp_path / "out.txt"), "--format", "kitti"])
+    assert out.exit_code == 0, out.output
+    named = {(r.track_id, r.type) for r in read_labels(tmp_path / "out.txt", with_score=True)}
+    assert {cls for _, cls in named} == {"Pedestrian", "Cyclist"} and len(named) == 2

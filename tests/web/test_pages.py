@@ -471,6 +471,7 @@ def test_clips_are_found_by_name_and_picked_by_a_find_box(browser: object, servi
 def test_the_train_form_finds_a_clips_labels_past_the_newest_thousand(browser: object, service: Service) -> None:
     from server.db.models import Clip, Job
     from server.db.session import session_scope
+    from server.jobs import new_job
 
     with api(service, service.other_key) as client:
         team_id = client.get("/v1/team").json()["id"]
@@ -478,14 +479,16 @@ def test_the_train_form_finds_a_clips_labels_past_the_newest_thousand(browser: o
         old, busy = (Clip(team_id=team_id, name=n, source_kind="video", status="ready") for n in ("old", "busy"))
         session.add_all([old, busy])
         session.flush()
-        labelled = Job(team_id=team_id, kind="pseudolabel", state="succeeded", clip_id=old.id,
-                       params={"clip_id": old.id, "feature": "sift", "center": "cuboid"}, result={"labels": 7})
-        session.add(labelled)
-        session.flush()
-        session.add_all(Job(team_id=team_id, kind="pseudolabel", state="succeeded", clip_id=busy.id,  # newer, 1000
-                            params={"clip_id": busy.id, "feature": "sift", "center": "cuboid"}, result={"labels": 1})
-                        for _ in range(1000))
-        old_id, labelled_id = old.id, labelled.id
+
+        def labelled(clip: Clip, labels: int) -> Job:
+            job = new_job(session, team_id, "pseudolabel", {"clip_id": clip.id, "feature": "sift", "center": "cuboid"})
+            job.state, job.result = "succeeded", {"labels": labels}
+            session.flush()
+            return job
+
+        old_id, labelled_id = old.id, labelled(old, 7).id
+        for _ in range(1000):  # newer
+            labelled(busy, 1)
     page = open_page(browser, service, service.other_key)
     page.goto(f"/web/jobs.html?kind=train&clip_ids={old_id}")
     choice = page.get_by_test_id("new-job").get_by_label(f"labels of clip {old_id}")
@@ -707,7 +710,7 @@ def test_runs_and_clips_pages_delete_after_asking(browser: object, service: Serv
     keep(page, "clips-after-delete")
 
 
-def test_team_page_makes_a_labelled_key_shows_it_once_and_revokes_it(browser: object, service: Service) -> None:
+def test_team_page_makes_a_labelled_key_shows_it_once_and_revokes_it(browser: object, service: Service, clip: dict) -> None:
     page = open_page(browser, service)
     dialogs: list[str] = []
     page.on("dialog", lambda dialog: (dialogs.append(dialog.message), dialog.accept()))
@@ -739,16 +742,26 @@ def test_team_page_makes_a_labelled_key_shows_it_once_and_revokes_it(browser: ob
     page.get_by_role("button", name="Create key").click()
     page.locator("tr", has_text="wall screen").filter(has_text="read-only").wait_for()
     viewer = page.get_by_test_id("new-key").locator("code").inner_text()
-    browsing = open_page(browser, service, viewer)
+    browsing = open_page(browser, service, viewer)  # it browses; what it may not do is hidden, not refused
     browsing.goto("/web/team.html")
     browsing.locator("tr", has_text="wall screen").filter(has_text="this browser").wait_for()
-    browsing.get_by_label("Key label").fill("mine")
-    browsing.get_by_role("button", name="Create key").click()
-    browsing.get_by_test_id("error").filter(has_text="is read-only").wait_for()
+    assert browsing.get_by_test_id("read-only").is_visible()
+    assert not browsing.get_by_label("Key label").is_visible() and not browsing.get_by_test_id("revoke").first.is_visible()
     keep(browsing, "team-read-only")
+    browsing.goto("/web/clips.html")
+    browsing.locator(f"tr[data-clip='{clip['id']}']").wait_for()
+    assert not browsing.get_by_test_id("upload-file").is_visible() and not browsing.get_by_test_id("delete").first.is_visible()
+    browsing.goto(f"/web/clip.html?id={clip['id']}")
+    browsing.get_by_role("button", name="Open 3D viewer").first.wait_for()
+    for hidden in ("Rename…", "Replace labels", "Replace detections"):
+        assert not browsing.get_by_role("button", name=hidden).is_visible(), hidden
+    assert not browsing.get_by_test_id("clip-jobs").is_visible()
+    keep(browsing, "clip-read-only")
+    browsing.goto("/web/jobs.html?kind=probe")
+    browsing.get_by_role("heading", name="All jobs").wait_for()
+    assert not browsing.get_by_test_id("new-job").is_visible()
     with api(service) as client:
         keys = client.get("/v1/team/keys").json()
-        assert not any(k["label"] == "mine" for k in keys)
         client.delete(f"/v1/team/keys/{next(k['id'] for k in keys if k['prefix'] == viewer.split('_')[1])}")
 
 

@@ -175,7 +175,7 @@ export function showError(container, error) {
 // A Delete (or Revoke, ...) button for one row: asks `question` first, sends DELETE `path`, and on a
 // refusal (a job still using what would go, a team's last key) says the server's reason.
 export function deleteButton(what, path, question, onDeleted, verb = "Delete") {
-  return el("button", { class: "danger", "data-testid": verb.toLowerCase(), onclick: async (event) => {
+  return el("button", { class: "danger writes", "data-testid": verb.toLowerCase(), onclick: async (event) => {
     event.stopPropagation();
     if (!confirm(question)) return;
     try { await api(path, { method: "DELETE" }); }
@@ -188,7 +188,7 @@ export function deleteButton(what, path, question, onDeleted, verb = "Delete") {
 // `path`, and on a refusal says the server's reason.
 export function renameButton(what, path, name, onRenamed) {
   let current = name;
-  return el("button", { class: "secondary", "data-testid": "rename", onclick: async (event) => {
+  return el("button", { class: "secondary writes", "data-testid": "rename", onclick: async (event) => {
     event.stopPropagation();
     const wanted = prompt(`New name for ${what}:`, current);
     if (wanted === null || wanted.trim() === current) return;
@@ -204,13 +204,18 @@ export function renameButton(what, path, name, onRenamed) {
 // them. `scope` words them: "one" clip, "all" the team's clips, or "these" (a page of them, or those found).
 export function clipJobLinks(ids, scope) {
   const which = scope === "all" ? " all" : ` these ${ids.length}`;
-  return el("div", { class: "controls", "data-testid": "clip-jobs" }, [["pseudolabel", "clip_id", "Pseudo-label", "Pseudo-label"],
+  return el("div", { class: "controls writes", "data-testid": "clip-jobs" }, [["pseudolabel", "clip_id", "Pseudo-label", "Pseudo-label"],
     ["train", "clip_ids", "Train", "Train on"], ["track", "clip_id", "Track", "Track"]].map(([kind, key, one, many]) =>
     el("a", { class: "button secondary", href: `/web/jobs.html?kind=${kind}&${key}=${ids.join(",")}` },
       `${scope === "one" ? one : `${many}${which}`}…`)));
 }
 
+// Whether the page's key is read-only (known once `shell` has asked, before a page's `load` runs).
+export const readOnly = () => document.body.classList.contains("read-only");
+
 // The page shell: navigation and the API key field. `load` runs once a key is known and again when it changes.
+// With a read-only key the body is marked `read-only`, and what only a full key may do (elements of class
+// `writes`: uploads, job forms and links to them, rename, delete, cancel) is hidden rather than refused.
 export function shell(active, load) {
   const input = el("input", { type: "password", autocomplete: "off", placeholder: "API key (p3d_...)", value: apiKey(), "aria-label": "API key",
     id: "api-key" });
@@ -227,7 +232,14 @@ export function shell(active, load) {
       "Enter your team's API key above (create one with ", el("code", {}, "p3dtrack team create NAME"), ")."));
     return;
   }
-  load(main).catch((error) => {
+  api("/v1/team").then((team) => {
+    if (team.read_only) {
+      document.body.classList.add("read-only");
+      document.querySelector("header.top .key").prepend(el("span", { class: "badge readonly", "data-testid": "read-only",
+        title: "This key browses the team's clips, jobs, runs and models; changing them takes a full key" }, "read-only key"));
+    }
+    return load(main);
+  }).catch((error) => {
     const box = el("div");
     main.prepend(box);
     showError(box, error);

@@ -1,6 +1,6 @@
 // A clip: its frames played on a canvas with the 2D boxes of the ground truth or of a run drawn over
 // them, and a per-track timeline (one row per track, a bar where it is present).
-import { api, badge, clipJobLinks, download, el, fmt, param, renameButton, rows, shell, showError, when } from "/web/app.js";
+import { api, badge, clipJobLinks, download, el, fmt, param, readOnly, renameButton, rows, shell, showError, when } from "/web/app.js";
 import { css, trackColor } from "/web/colors.js";
 import { headline } from "/web/metrics.js";
 
@@ -165,7 +165,7 @@ function replaceFile(what, path, accept, message) {
       setTimeout(() => location.reload(), 600);
     } catch (error) { showError(message, error); status.textContent = `Not replaced: the old ${what.toLowerCase()} stay.`; }
   } }, `Replace ${what.toLowerCase()}`);
-  return [el("div", { class: "controls" }, file, upload), status];
+  return [el("div", { class: "controls writes" }, file, upload), status];
 }
 
 // The clip's labels as files (CVAT's MOT 1.1 zip among them) and corrected ones uploaded in their place
@@ -183,13 +183,15 @@ function detectionsBox(clip, message) {
   const held = clip.meta?.detections;
   return el("div", {},
     el("div", { class: "muted", "data-testid": "detections-held" }, held
-      ? `${held.count} detections in ${held.frames} frames (${held.file})` : "None: upload a DETS.csv (frame,x1,y1,x2,y2,score[,X,Y,Z][,e0..eN])."),
-    held ? el("div", { class: "controls" }, el("a", { class: "button secondary", href: `/web/jobs.html?kind=track&clip_id=${clip.id}` },
+      ? `${held.count} detections in ${held.frames} frames (${held.file}${held.classes?.length ? `; ${held.classes.join(", ")}` : ""})`
+      : readOnly() ? "None." : "None: upload a DETS.csv (frame,x1,y1,x2,y2,score[,class][,X,Y,Z][,e0..eN])."),
+    held ? el("div", { class: "controls writes" }, el("a", { class: "button secondary", href: `/web/jobs.html?kind=track&clip_id=${clip.id}` },
       "Track them…")) : null,
     ...replaceFile("Detections", `/v1/clips/${clip.id}/detections`, ".csv", message));
 }
 
-// The clip's latest jobs listed beside it (its pseudo-labels, tracks): enough to see where it stands.
+// The clip's latest jobs listed beside it (its pseudo-labels, tracks, the trainings on it, its runs' renders):
+// enough to see where it stands.
 const CLIP_JOBS = 10;
 
 shell("clips", async (main) => {

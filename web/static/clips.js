@@ -36,7 +36,7 @@ function uploadForm(onDone) {
   const status = el("span", { class: "muted", "data-testid": "upload-status" });
   const message = el("div");
   const submit = el("button", { type: "submit" }, "Upload");
-  const form = el("form", { class: "inline", onsubmit: async (event) => {
+  const form = el("form", { class: "inline writes", onsubmit: async (event) => {
     event.preventDefault();
     const files = [...file.files];
     if (!files.length) return;

@@ -6,7 +6,7 @@ export const FINAL = new Set(["succeeded", "failed", "cancelled"]);
 // Nothing for a finished job: there is nothing left to cancel.
 export function cancelButton(job, onDone) {
   if (FINAL.has(job.state)) return null;
-  return el("button", { class: "danger", "data-testid": `cancel-${job.id}`,
+  return el("button", { class: "danger writes", "data-testid": `cancel-${job.id}`,
     onclick: async (event) => {
       event.stopPropagation();
       if (!confirm(`Cancel job ${job.id} (${job.kind})?`)) return;

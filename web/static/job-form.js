@@ -231,6 +231,6 @@ export async function newJobPanel(query, kinds, onSubmitted) {
     submit.disabled = false;
   } }, el("div", { class: "controls" }, el("label", {}, "Kind "), kind), params,
   el("div", { class: "controls" }, submit), message);
-  return el("details", { class: "panel", open: wanted ? true : null },
+  return el("details", { class: "panel writes", open: wanted ? true : null },
     el("summary", {}, el("h2", { style: "display:inline" }, "New job")), form);
 }

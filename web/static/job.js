@@ -94,7 +94,7 @@ shell("jobs", async (main) => {
           el("strong", { "data-testid": "job-stage" }, job.stage), el("span", { style: "flex:1" }),
           el("span", { class: "mono", "data-testid": "job-progress" }, `${Math.round(job.progress * 100)}%`),
           cancelButton(job, () => api(`/v1/jobs/${id}`).then(render)),
-          el("a", { class: "button secondary", href: `/web/jobs.html?from=${job.id}` }, "Run again…")),
+          el("a", { class: "button secondary writes", href: `/web/jobs.html?from=${job.id}` }, "Run again…")),
         progressBar(job.progress, job.state),
         job.error ? el("div", { style: "margin-top:14px" }, el("div", { class: "error", "data-testid": "job-error" }, job.error)) : null),
       ...scoredTogether(job.result),

@@ -52,7 +52,7 @@ shell("jobs", async (main) => {
     refresh();
   } }, `clip ${clip} ×`);
   clipFilter.style.display = clip ? "" : "none";
-  const cancelAll = el("button", { class: "danger", style: "display:none", onclick: async () => {
+  const cancelAll = el("button", { class: "danger writes", style: "display:none", onclick: async () => {
     if (!confirm(`Cancel the ${unfinished.length} unfinished jobs listed?`)) return;
     try { await api("/v1/jobs/cancel", { method: "POST", body: { job_ids: unfinished.map((j) => j.id) } }); }
     catch (error) { alert(`The jobs were not cancelled: ${error.message}`); }

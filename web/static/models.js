@@ -31,7 +31,7 @@ function modelTable(models, onChanged) {
         el("td", {}, m.job_id != null ? el("a", { href: `/web/job.html?id=${m.job_id}` }, m.job_id) : "uploaded"),
         el("td", { class: "muted" }, when(m.created_at)),
         el("td", {}, el("div", { class: "actions" },
-          el("a", { class: "button secondary", href: `/web/jobs.html?kind=track&model_version_id=${m.id}` }, "Track…"),
+          el("a", { class: "button secondary writes", href: `/web/jobs.html?kind=track&model_version_id=${m.id}` }, "Track…"),
           el("a", { class: "button secondary", href: `/web/runs.html?model=${m.id}` }, "Runs"),
           el("a", { class: "button secondary", href: `/web/stream.html?model=${m.id}` }, "Stream"),
           toggle,

@@ -41,7 +41,7 @@ shell("runs", async (main) => {
   const exports = FORMATS.map((f) => el("button", { class: "secondary", disabled: true, onclick: () =>
     download(`/v1/runs/export?format=${f}&${query}`, `runs-${f}.zip`)
       .catch((e) => showError(message, e)) }, `Tracks (${f.toUpperCase()} zip)`));
-  const evaluate = el("a", { class: "button secondary" }, "Evaluate together…");
+  const evaluate = el("a", { class: "button secondary writes" }, "Evaluate together…");
   let offset = pageOffset();
   const show = async () => {
     query = new URLSearchParams();

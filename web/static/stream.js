@@ -1,7 +1,7 @@
 // Live tracking: stream a local video file or the webcam to WS /v1/streams and draw the returned boxes.
 // The protocol is docs/streaming.md; this page keeps at most `queue_size` frames in flight, so the
 // service never has to drop one, and draws every answer on the very frame it belongs to.
-import { api, apiKey, el, param, shell, teamModels } from "/web/app.js";
+import { api, apiKey, el, param, readOnly, shell, teamModels } from "/web/app.js";
 import { css, trackColor } from "/web/colors.js";
 
 const HEADER_BYTES = 20;
@@ -175,7 +175,8 @@ shell("stream", async (main) => {
   const maxWidth = el("input", { type: "number", min: 32, max: 4096, value: 960, "data-testid": "max-width",
     style: "width:80px" });
   const save = el("input", { type: "checkbox", "data-testid": "save-run" });
-  const status = el("div", { class: "muted", "data-testid": "stream-status" }, "Choose a video file or the webcam.");
+  const status = el("div", { class: "muted", "data-testid": "stream-status" }, readOnly()
+    ? "This key is read-only: streaming takes a full key (the Team page makes one)." : "Choose a video file or the webcam.");
   const stats = el("div");
   const log = el("pre", { class: "mono", "data-testid": "stream-log", style: "max-height:160px;overflow:auto" });
   let live = null;
@@ -237,7 +238,7 @@ shell("stream", async (main) => {
   try { await Promise.all([listModels(), listPresets()]); }
   catch (error) { status.replaceChildren(el("div", { class: "error", "data-testid": "error" }, error.message)); }
   main.replaceChildren(el("h1", {}, "Live stream"),
-    el("div", { class: "panel row" },
+    el("div", { class: "panel row writes" },
       el("label", {}, "Model version ", model), el("label", {}, "preset ", preset), el("label", {}, "alpha ", alpha), el("label", {}, "high score ", high),
       el("label", {}, "low score ", low),
       el("label", {}, "queue ", queue), el("label", {}, "max width ", maxWidth), el("label", {}, save, " save as run"), file, webcam, stop),

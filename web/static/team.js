@@ -35,7 +35,7 @@ function newKeyForm(onCreated) {
     onCreated();
   } }, label, el("label", { title: "Browses the team's clips, runs and models and opens the 3D viewer; changes nothing" },
     readOnly, " read-only"), el("button", { type: "submit" }, "Create key"));
-  return el("div", { class: "panel" }, el("h2", {}, "New key"),
+  return el("div", { class: "panel writes" }, el("h2", {}, "New key"),
     el("p", { class: "muted" }, "One key per machine or person, so that one can be revoked without the others; "
       + "a read-only key for those who only browse the tracks."), form, shown);
 }

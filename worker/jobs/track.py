@@ -110,8 +110,8 @@ def _track_with_model(ctx: JobContext, params: Params, config: TrackerConfig) ->
 
 
 def _track_detections(ctx: JobContext, params: Params, config: TrackerConfig) -> tuple[list, dict[int, str], int, float]:
-    """The clip's uploaded detections, with its poses when it has them, through the geometric scorer; they
-    carry no class, so their tracks are named as KITTI's default, Car."""
+    """The clip's uploaded detections, with its poses when it has them, through the geometric scorer; their
+    tracks are named by the file's `class` column, or as KITTI's default, Car, without one."""
     from model.formats.errors import FormatError
     from model.track import Tracker, track_sequence
     from model.track.io import read_dets_csv
@@ -127,12 +127,12 @@ def _track_detections(ctx: JobContext, params: Params, config: TrackerConfig) ->
         raise JobFailed(f"clip {params.clip_id} has no detections and no model_version_id was given: upload its "
                         f"detections (PUT /v1/clips/{params.clip_id}/detections) or name a model")
     try:
-        by_frame, _ = read_dets_csv(ctx.storage.download(detections_key(params.clip_id), ctx.workdir / "detections.csv"))
+        dets = read_dets_csv(ctx.storage.download(detections_key(params.clip_id), ctx.workdir / "detections.csv"))
     except FormatError as exc:
         raise JobFailed(f"clip {params.clip_id}'s detections: {exc}") from exc
     ctx.progress(0.1, f"tracking {num_frames} frames")
-    states, seconds = track_sequence(Tracker(config), by_frame, num_frames, poses, params.backfill)
-    return states, {0: "Car"}, num_frames, seconds
+    states, seconds = track_sequence(Tracker(config), dets.by_frame, num_frames, poses, params.backfill)
+    return states, dets.class_names or {0: "Car"}, num_frames, seconds
 
 
 def track_boxes(run_id: int, states, names: dict[int, str]) -> list:

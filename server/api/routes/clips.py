@@ -22,7 +22,6 @@ from server.api.deps import (
     SettingsDep,
     StorageDep,
     TeamDep,
-    named_ids,
     owned,
     page_of,
     refuse_while_used,
@@ -30,6 +29,7 @@ from server.api.deps import (
 from server.api.schemas import ClipOut, DetectionsOut, RenameIn, ReplacedOut
 from server.config import Settings
 from server.db.models import Annotation, CameraPose, Clip, TrackRun
+from server.jobs import named_ids
 from server.safezip import LimitExceeded
 
 router = APIRouter(prefix="/v1/clips", tags=["clips"])
@@ -163,18 +163,18 @@ def get_annotations(clip_id: int, session: SessionDep, team: TeamDep,
 
 @router.put("/{clip_id}/detections", response_model=DetectionsOut)
 def put_detections(clip_id: int, session: SessionDep, team: TeamDep, settings: SettingsDep, storage: StorageDep,
-                   file: Annotated[UploadFile, File(description="DETS.csv: frame,x1,y1,x2,y2,score[,X,Y,Z][,e0..eN]")],
+                   file: Annotated[UploadFile, File(description="DETS.csv: frame,x1,y1,x2,y2,score[,class][,X,Y,Z][,e0..eN]")],
                    ) -> DetectionsOut:
     """Replace the clip's own detections (any detector's), which a track job without a model tracks; a file
     with any error changes nothing. The clip's `meta.detections` says how many it holds."""
     clip = owned(session, Clip, clip_id, team)
     with tempfile.TemporaryDirectory(prefix="p3d-dets-") as tmp:
         path = save_upload(file, Path(tmp), settings)
-        count, frames = ingest.check_detections(path, clip)
+        count, frames, classes = ingest.check_detections(path, clip)
         storage.put_file(clips.detections_key(clip_id), path)
-    clip.meta = {**clip.meta, "detections": {"count": count, "frames": frames, "file": path.name}}
+    clip.meta = {**clip.meta, "detections": {"count": count, "frames": frames, "file": path.name, "classes": classes}}
     session.commit()
-    return DetectionsOut(clip_id=clip_id, count=count, frames=frames)
+    return DetectionsOut(clip_id=clip_id, count=count, frames=frames, classes=classes)
 
 
 @router.get("/{clip_id}/detections", response_class=PlainTextResponse)

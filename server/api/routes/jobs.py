@@ -16,10 +16,11 @@ from pydantic import ValidationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.api.deps import PARAM_ROWS, SessionDep, StorageDep, TeamDep, named_ids, owned, page_of
+from server.api.deps import SessionDep, StorageDep, TeamDep, owned, page_of
 from server.api.schemas import CurvesOut, JobBatchIn, JobCancelIn, JobIn, JobKindOut, JobOut
-from server.db.models import JOB_FINAL_STATES, JOB_STATES, Job, Team, utcnow
+from server.db.models import JOB_FINAL_STATES, JOB_STATES, Job, JobClip, Team, utcnow
 from server.db.session import new_session
+from server.jobs import PARAM_ROWS, named_ids, new_job
 from server.model_versions import log_key, stored_curves
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -65,9 +66,7 @@ def _queue(session: Session, team: Team, kind: str, stored: list[dict]) -> list[
     yet handed over are failed with that reason (none stays queued forever) and the reply is a 503."""
     from worker.dispatch import submit
 
-    jobs = [Job(team_id=team.id, kind=kind, params=params, state="queued", stage="queued",
-                clip_id=params.get("clip_id") if isinstance(params.get("clip_id"), int) else None) for params in stored]
-    session.add_all(jobs)
+    jobs = [new_job(session, team.id, kind, params) for params in stored]
     session.commit()
     for i, job in enumerate(jobs):
         try:
@@ -123,7 +122,7 @@ def list_jobs(session: SessionDep, team: TeamDep, response: Response,
     if kind is not None:
         query = query.where(Job.kind == kind)
     if clip_id is not None:
-        query = query.where(Job.clip_id == clip_id)
+        query = query.where(Job.id.in_(select(JobClip.job_id).where(JobClip.clip_id == clip_id)))
     return page_of(session, query.order_by(Job.id.desc()), response, limit, offset)
 
 

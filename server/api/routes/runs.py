@@ -15,10 +15,11 @@ from fastapi.responses import StreamingResponse
 from sqlalchemy import Select, select
 from sqlalchemy.orm import Session
 
-from server.api.deps import IN_USE, SessionDep, TeamDep, named_ids, owned, page_of, refuse_while_used
+from server.api.deps import IN_USE, SessionDep, TeamDep, owned, page_of, refuse_while_used
 from server.api.schemas_runs import RunOut, TrackBoxOut
 from server.db.models import Clip, Team, TrackBox, TrackRun
 from server.db.session import new_session
+from server.jobs import named_ids
 
 router = APIRouter(prefix="/v1/runs", tags=["runs"])
 MEDIA = {"mot": "text/plain", "kitti": "text/plain", "json": "application/json", "cvat": "application/zip"}

@@ -17,13 +17,13 @@ from server.api.deps import (
     SettingsDep,
     StorageDep,
     TeamDep,
-    named_ids,
     owned,
     refuse_while_used,
 )
 from server.api.schemas import CurvesOut, KeyIn, KeyInfoOut, KeyOut, ModelVersionOut, RenameIn, TeamOut
 from server.auth import issue_key, revoke_key, team_keys
 from server.db.models import ApiKey, ModelVersion
+from server.jobs import named_ids
 from server.model_versions import import_checkpoint, log_key, stored_curves
 
 router = APIRouter(prefix="/v1", tags=["team"])
@@ -34,8 +34,8 @@ def _key_info(row: ApiKey, caller: ApiKey) -> KeyInfoOut:
 
 
 @router.get("/team", response_model=TeamOut)
-def whoami(team: TeamDep) -> TeamOut:
-    return TeamOut.model_validate(team)
+def whoami(caller: KeyDep) -> TeamOut:
+    return TeamOut.model_validate(caller.team).model_copy(update={"read_only": caller.read_only})
 
 
 @router.get("/team/keys", response_model=list[KeyInfoOut])
