@@ -7,7 +7,8 @@ from sqlalchemy.orm import Session
 
 from server.db.models import Clip, Job, JobClip, ModelVersion, TrackRun
 
-# The params that name a row, and the row's table.
+# Job params that name the team's rows, and the table of each: checked at submission (another team's id is a
+# 404, not a failed job) and read before a delete (a row an unfinished job names is refused).
 PARAM_ROWS = {"clip_id": Clip, "clip_ids": Clip, "model_version_id": ModelVersion, "init_model_version_id": ModelVersion,
               "run_id": TrackRun, "run_ids": TrackRun, "pseudolabel_job_ids": Job}
 

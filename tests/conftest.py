@@ -21,6 +21,8 @@ missing its tests are skipped with the reason, unless P3D_REQUIRE_SERVICES=1 (CI
 - `tiny_video(path, frames=6, size=(64, 48))`: writes an mp4 with OpenCV; `tiny_kitti(root, frames=5)`:
   writes a KITTI tracking split (image_02, calib, poses, label_02 of sequence 0000) with
   `model.formats.kitti`, one car per frame moving right; `zip_dir(folder, path)`: zips a folder.
+- `webhook_receiver()`: a context manager: a real HTTP server on a free local port that records each POST
+  (`Receiver.got`, `.wait(n)`) and answers `Receiver.status`.
 """
 
 from __future__ import annotations
@@ -28,8 +30,12 @@ from __future__ import annotations
 import os
 import secrets
 import shutil
+import threading
 import time
 from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
+from dataclasses import dataclass, field
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -297,3 +303,48 @@ def tiny_kitti() -> Callable[..., Path]:
 @pytest.fixture
 def zip_dir() -> Callable[[Path, Path], Path]:
     return zip_folder
+
+
+@dataclass
+class Receiver:
+    url: str
+    status: int = 200
+    got: list[tuple[str, dict[str, str], bytes]] = field(default_factory=list)  # path, headers, body
+
+    def wait(self, count: int, timeout_s: float = 20.0) -> list[tuple[str, dict[str, str], bytes]]:
+        deadline = time.monotonic() + timeout_s
+        while len(self.got) < count and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return list(self.got)
+
+
+@contextmanager
+def receive_webhooks() -> Iterator[Receiver]:
+    """A real HTTP server on a free local port that records each POST and answers `status`."""
+    rx = Receiver("")
+
+    class Handler(BaseHTTPRequestHandler):
+        def do_POST(self) -> None:
+            body = self.rfile.read(int(self.headers["Content-Length"]))
+            rx.got.append((self.path, dict(self.headers), body))
+            self.send_response(rx.status)
+            self.end_headers()
+            self.wfile.write(b"no thanks" if rx.status >= 400 else b"ok")
+
+        def log_message(self, *args: object) -> None:
+            pass
+
+    server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    rx.url = f"http://127.0.0.1:{server.server_port}"
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        yield rx
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+@pytest.fixture
+def webhook_receiver() -> Callable[[], AbstractContextManager[Receiver]]:
+    return receive_webhooks

@@ -25,6 +25,7 @@ from server.config import get_settings
 from server.db.models import JOB_FINAL_STATES, Job, ModelVersion, PseudoLabel, TrackRun, utcnow
 from server.db.session import session_scope
 from server.storage import Storage, get_storage
+from server.webhooks import job_ended
 from worker.context import RunnerContext, stage_entry
 from worker.jobs import registry
 from worker.jobs.base import JobCancelled, JobFailed
@@ -69,16 +70,17 @@ def _claim(job_id: int) -> Job | str | None:
         if _alive(job, settings.job_heartbeat_s):
             return LIVE
         max_attempts = settings.job_max_attempts
-        if job.attempts >= max_attempts:
-            job.state, job.finished_at = "failed", utcnow()
-            job.error = f"gave up after {job.attempts} attempts: the worker stopped during each of them"
-            return None
-        job.state, job.attempts, job.started_at, job.heartbeat_at = "running", job.attempts + 1, utcnow(), utcnow()
-        job.progress, job.stage, job.error, job.result, job.finished_at = 0.0, "starting", None, None, None
-        job.stages = [stage_entry("starting", 0.0)]
-        session.flush()
-        session.expunge(job)
-        return job
+        if job.attempts < max_attempts:
+            job.state, job.attempts, job.started_at, job.heartbeat_at = "running", job.attempts + 1, utcnow(), utcnow()
+            job.progress, job.stage, job.error, job.result, job.finished_at = 0.0, "starting", None, None, None
+            job.stages = [stage_entry("starting", 0.0)]
+            session.flush()
+            session.expunge(job)
+            return job
+        job.state, job.finished_at = "failed", utcnow()
+        job.error = f"gave up after {job.attempts} attempts: the worker stopped during each of them"
+    job_ended([job_id])
+    return None
 
 
 def _finish(job_id: int, state: str, result: dict | None = None, error: str | None = None) -> bool:
@@ -90,7 +92,8 @@ def _finish(job_id: int, state: str, result: dict | None = None, error: str | No
         job.state, job.result, job.error, job.finished_at = state, result, error, utcnow()
         if state == "succeeded":
             job.progress, job.stage = 1.0, "done"
-        return True
+    job_ended([job_id])
+    return True
 
 
 def _discard(storage: Storage, job_id: int) -> None:

@@ -69,8 +69,6 @@ def owned(session: Session, model: type[T], obj_id: int, team: Team) -> T:
     return obj
 
 
-# Job params that name the team's rows, and the table of each: checked at submission (another team's id is a
-# 404, not a failed job) and read before a delete (a row an unfinished job names is refused).
 # The OpenAPI entry of that refusal, for the routes that delete what a job may use.
 IN_USE = {409: {"description": "an unfinished job of the team uses it; the detail names each such job"}}
 

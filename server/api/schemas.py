@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints
+from pydantic import BaseModel, ConfigDict, Field, HttpUrl, StringConstraints
+
+from server.db.models import WEBHOOK_EVENTS
 
 
 class Out(BaseModel):
@@ -41,6 +43,31 @@ class KeyInfoOut(Out):
 
 class KeyOut(KeyInfoOut):
     key: str = Field(description="the whole key, shown this once")
+
+
+WebhookEvent = Literal[WEBHOOK_EVENTS]  # type: ignore[valid-type]
+
+
+class WebhookIn(BaseModel):
+    url: HttpUrl = Field(description="where to POST each event (http or https)")
+    events: list[WebhookEvent] = Field(list(WEBHOOK_EVENTS), min_length=1, description="which job endings to send")
+
+
+class WebhookOut(Out):
+    """A webhook as listed: never its secret, which only its creation returns."""
+
+    id: int
+    url: str
+    events: list[str]
+    created_at: datetime
+    last_at: datetime | None = Field(description="when the last delivery ended (after its retries)")
+    last_event: str | None
+    last_status: int | None = Field(description="the endpoint's HTTP status; null when it did not answer")
+    last_error: str | None = Field(description="why the last delivery failed; null when it reached the endpoint")
+
+
+class WebhookCreatedOut(WebhookOut):
+    secret: str = Field(description="signs every body (X-P3DTrack-Signature: sha256=HMAC-SHA256), shown this once")
 
 
 class CameraOut(Out):

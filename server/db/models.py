@@ -36,6 +36,7 @@ CLIP_STATES = ("ingesting", "ready")
 JOB_STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 JOB_FINAL_STATES = ("succeeded", "failed", "cancelled")
 RUN_SOURCES = ("job", "stream", "upload")
+WEBHOOK_EVENTS = ("job.succeeded", "job.failed", "job.cancelled")
 
 
 def utcnow() -> datetime:
@@ -80,6 +81,23 @@ class ApiKey(Base):
     created_at: Mapped[datetime] = _created()
     revoked_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     team: Mapped[Team] = relationship()
+
+
+class Webhook(Base):
+    """A URL the service POSTs to when one of the team's jobs ends (`server.webhooks`), each body signed with
+    `secret` (HMAC-SHA256); the last delivery's outcome is kept, so that a failing endpoint shows."""
+
+    __tablename__ = "webhook"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    team_id: Mapped[int] = mapped_column(_fk("team.id"), index=True)
+    url: Mapped[str] = mapped_column(String(2000))
+    secret: Mapped[str] = mapped_column(String(100))
+    events: Mapped[list[Any]] = mapped_column()  # of WEBHOOK_EVENTS
+    created_at: Mapped[datetime] = _created()
+    last_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    last_event: Mapped[str | None] = mapped_column(String(32))
+    last_status: Mapped[int | None] = mapped_column(Integer)  # the endpoint's HTTP status; None: none came back
+    last_error: Mapped[str | None] = mapped_column(Text)
 
 
 class Clip(Base):

@@ -765,6 +765,29 @@ def test_team_page_makes_a_labelled_key_shows_it_once_and_revokes_it(browser: ob
         client.delete(f"/v1/team/keys/{next(k['id'] for k in keys if k['prefix'] == viewer.split('_')[1])}")
 
 
+def test_team_page_adds_tests_and_deletes_a_webhook(browser: object, service: Service, webhook_receiver) -> None:
+    page = open_page(browser, service)
+    page.on("dialog", lambda dialog: dialog.accept())
+    with webhook_receiver() as rx:
+        page.goto("/web/team.html")
+        page.get_by_label("Webhook URL").fill(f"{rx.url}/hook")
+        page.get_by_label("job.cancelled").uncheck()
+        page.get_by_role("button", name="Add webhook").click()
+        secret = page.get_by_test_id("new-webhook").locator("code").inner_text()
+        row = page.locator("tr", has_text=f"{rx.url}/hook")
+        row.wait_for()
+        assert "job.succeeded, job.failed" in row.inner_text() and "none yet" in row.inner_text()
+        assert secret not in page.get_by_test_id("webhook-table").inner_text()
+        row.get_by_role("button", name="Send test").click()
+        row.get_by_test_id("last-delivery").filter(has_text="ping · 200").wait_for()
+        assert rx.got[-1][0] == "/hook"
+        keep(page, "team-webhooks")
+        row.get_by_test_id("delete").click()
+        row.wait_for(state="detached")
+    with api(service) as client:
+        assert client.get("/v1/team/webhooks").json() == []
+
+
 def test_clip_page_draws_a_runs_boxes(browser: object, service: Service, clip: dict, run: dict) -> None:
     if runs_api_missing(service, run):
         pytest.skip("GET /v1/runs/{id}/tracks (the tracker's runs API) is not in this tree")

@@ -22,6 +22,7 @@ from server.db.models import JOB_FINAL_STATES, JOB_STATES, Job, JobClip, Team, u
 from server.db.session import new_session
 from server.jobs import PARAM_ROWS, named_ids, new_job
 from server.model_versions import log_key, stored_curves
+from server.webhooks import job_ended
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 JobState = Literal[JOB_STATES]  # type: ignore[valid-type]
@@ -75,6 +76,7 @@ def _queue(session: Session, team: Team, kind: str, stored: list[dict]) -> list[
             for unqueued in jobs[i:]:
                 unqueued.state, unqueued.error, unqueued.finished_at = "failed", f"could not queue the job: {error}", utcnow()
             session.commit()
+            job_ended(j.id for j in jobs[i:])
             raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE,
                                 {"error": f"the job queue is unreachable: {error}", "job_id": job.id,
                                  "failed_job_ids": [j.id for j in jobs[i:]]}) from None
@@ -135,11 +137,14 @@ def _cancel(session: Session, team: Team, job_ids: list[int]) -> list[Job]:
     """Cancel the queued or running ones (a running one stops at its next progress report); final jobs stay.
     Each row is locked first, so a job that ends meanwhile keeps its own final state."""
     jobs = [owned(session, Job, i, team) for i in dict.fromkeys(job_ids)]
+    cancelled = []
     for job in jobs:
         session.refresh(job, with_for_update=True)
         if job.state not in JOB_FINAL_STATES:
             job.state, job.stage, job.finished_at = "cancelled", "cancelled", utcnow()
+            cancelled.append(job.id)
     session.commit()
+    job_ended(cancelled)
     return jobs
 
 
