@@ -16,14 +16,16 @@ def evaluate(sequences: list[SequenceFiles], protocol: Protocol, cls: str | None
     return evaluate_data(preprocess(sequences, protocol, cls))
 
 
-def evaluate_data(data: dict[str, dict]) -> dict[str, dict[str, float]]:
-    """`evaluate` on sequences already preprocessed (`preprocess`), for callers that also read the data."""
+def evaluate_data(data: dict[str, dict], accumulators: dict | None = None) -> dict[str, dict[str, float]]:
+    """`evaluate` on sequences already preprocessed (`preprocess`), for callers that also read the data, and
+    their motmetrics accumulators (`model.metrics.mot.accumulate`) when the caller reads their events too."""
     from model.metrics.hota import hota
     from model.metrics.mot import accumulate, clear_mot
     from model.metrics.switches import switch_counts, switches
 
     scores = hota(data)
-    accumulators = {name: accumulate(sequence) for name, sequence in data.items()}  # CLEAR MOT's and the switches'
+    if accumulators is None:  # CLEAR MOT's and the switches'
+        accumulators = {name: accumulate(sequence) for name, sequence in data.items()}
     for name, values in clear_mot(accumulators).items():
         scores[name].update(values)
     every = []

@@ -293,3 +293,41 @@ def test_track_job_with_a_model_version(api_client: TestClient, auth_headers: di
                          ({"settings": {"motion": "kf4d"}}, "motion"), ({"fill_gaps": -1}, "fill_gaps")):
         bad = api_client.post("/v1/jobs", headers=auth_headers, json={"kind": "track", "params": {**params, **change}})
         assert bad.status_code == 422 and word in bad.text, bad.text
+
+
+def test_an_evaluated_run_lists_its_errors_frame_by_frame(api_client: TestClient, auth_headers: dict, run_job,
+                                                          tiny_kitti, zip_dir, tmp_path: Path) -> None:
+    """A run that misses the car in frame 2, takes it back under another id in frame 3 and adds a box on
+    nothing in frame 4: GET /v1/runs/{id}/errors lists that miss, that switch and that false positive, as the
+    evaluation counts them (FN, IDSW, FP), under either protocol."""
+    from model.formats.kitti import read_labels
+    from server.db.models import TrackBox, TrackRun
+    from server.db.session import session_scope
+
+    root = tiny_kitti(tmp_path / "kitti", frames=6)
+    labels = read_labels(root / "training" / "label_02" / "0000.txt")
+    clip = _upload_kitti(api_client, auth_headers, root, zip_dir)
+    with session_scope() as session:
+        run = TrackRun(team_id=_team_id(api_client, auth_headers), clip_id=clip["id"], source="upload", config={})
+        session.add(run)
+        session.flush()
+        boxes = [(o.frame, 5 if o.frame < 2 else 6, o.bbox) for o in labels if o.frame != 2] + [(4, 9, (60.0, 10.0, 90.0, 50.0))]
+        session.add_all(TrackBox(run_id=run.id, frame=f, track_id=t, cls="Car", score=0.9, x1=b[0], y1=b[1], x2=b[2], y2=b[3])
+                        for f, t, b in boxes)
+        run_id = run.id
+    url = f"/v1/runs/{run_id}/errors"
+    assert "submit an evaluate job" in api_client.get(url, headers=auth_headers).json()["detail"]
+    for protocol in ("kitti", "mot"):
+        job = run_job(api_client, auth_headers, "evaluate", {"run_id": run_id, "protocol": protocol})
+        assert job["state"] == "succeeded", job.get("error")
+        errors = api_client.get(url, headers=auth_headers).json()
+        assert (errors["protocol"], errors["job_id"], errors["counts"]) == (protocol, job["id"], {"FN": 1, "FP": 1, "IDSW": 1})
+        tracking = api_client.get(f"/v1/runs/{run_id}", headers=auth_headers).json()["metrics"]["tracking"]
+        assert (tracking["FN"], tracking["FP"], tracking["IDSW"]) == (1, 1, 1)
+        car = {o.frame: [round(v, 2) for v in o.bbox] for o in labels}
+        assert errors["frames"] == [
+            {"frame": 2, "misses": [{"track_id": 1, "box": car[2]}], "false_positives": [], "switches": []},
+            {"frame": 3, "misses": [], "false_positives": [],
+             "switches": [{"track_id": 6, "box": car[3], "kind": "reborn", "gap": 1}]},
+            {"frame": 4, "misses": [], "false_positives": [{"track_id": 9, "box": [60.0, 10.0, 90.0, 50.0]}], "switches": []}]
+        assert api_client.get(f"/v1/jobs/{job['id']}/files/{job['result']['files'][0]}", headers=auth_headers).json() == errors

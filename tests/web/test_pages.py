@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import json
 import re
+import time
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -851,3 +852,51 @@ def test_failed_job_shows_its_error(browser: object, service: Service) -> None:
     error.wait_for()
     assert f"clip {bare['id']} has no 2D boxes with track ids" in error.inner_text()
     keep(page, "job-failed")
+
+
+def test_clip_page_shows_where_an_evaluated_run_errs(browser: object, service: Service) -> None:
+    """A run that misses the car once, switches its id and adds a box on nothing: after an evaluate job the
+    clip page counts those errors, draws them and steps from one to the next."""
+    from server.db.models import TrackBox, TrackRun
+    from server.db.session import session_scope
+
+    with api(service, service.other_key) as client:
+        made = client.post("/v1/clips", files={"file": ("errs.zip", kitti_zip(), "application/zip")}, data={"name": "errs"})
+        assert made.status_code == 201, made.text
+        clip = made.json()
+        car = [b for b in client.get(f"/v1/clips/{clip['id']}/annotations").json() if b["cls"] == "Car"]
+        team_id = client.get("/v1/team").json()["id"]
+    with session_scope() as session:
+        run = TrackRun(team_id=team_id, clip_id=clip["id"], source="upload", config={})
+        session.add(run)
+        session.flush()
+        session.add_all(TrackBox(run_id=run.id, frame=b["frame"], track_id=5 if b["frame"] < 4 else 6, cls="Car", score=0.9,
+                                 x1=b["x1"], y1=b["y1"], x2=b["x2"], y2=b["y2"]) for b in car if b["frame"] != 2)
+        session.add(TrackBox(run_id=run.id, frame=6, track_id=9, cls="Car", score=0.8, x1=250, y1=20, x2=300, y2=70))
+        run_id = run.id
+    with api(service, service.other_key) as client:
+        job = client.post("/v1/jobs", json={"kind": "evaluate", "params": {"run_id": run_id}}).json()
+        for _ in range(600):
+            if client.get(f"/v1/jobs/{job['id']}").json()["state"] in ("succeeded", "failed"):
+                break
+            time.sleep(0.1)
+        assert client.get(f"/v1/jobs/{job['id']}").json()["state"] == "succeeded"
+    page = open_page(browser, service, service.other_key)
+    page.goto(f"/web/clip.html?id={clip['id']}&run={run_id}")
+    counts = page.get_by_test_id("error-counts")
+    counts.wait_for()
+    assert counts.inner_text() == "1 missed · 1 false positive · 1 ID switch in 3 frames"
+    errors = page.get_by_test_id("run-errors")
+    for frame in (3, 5, 7):  # 1-based, as the counter shows them: the miss, the switch, the false positive
+        errors.get_by_role("button", name="Next error ›").click()
+        page.get_by_test_id("frame-counter").filter(has_text=f"{frame} / ").wait_for()
+        if frame == 3:
+            wait_for_pixel(page, int(car[2]["x1"]) - 1, int(car[2]["y2"]) + 5, [220, 38, 38])  # the missed box's red label
+            keep(page, "clip-run-errors")
+    errors.get_by_role("button", name="‹ Previous error").click()
+    page.get_by_test_id("frame-counter").filter(has_text="5 / ").wait_for()
+    page.goto(f"/web/run.html?id={run_id}")  # the run page counts them and links to them
+    assert page.get_by_test_id("run-error-counts").inner_text() == "1 FN · 1 FP · 1 IDSW (see them)"
+    with api(service, service.other_key) as client:
+        assert client.delete(f"/v1/runs/{run_id}").status_code == 204
+        assert client.delete(f"/v1/clips/{clip['id']}").status_code == 204

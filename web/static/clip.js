@@ -5,6 +5,7 @@ import { css, trackColor } from "/web/colors.js";
 import { headline } from "/web/metrics.js";
 
 const PREFETCH = 6;
+const counted = (n, one, many = `${one}s`) => `${n} ${n === 1 ? one : many}`;
 
 // Boxes come as annotation rows (x1..y2) or track rows; both become {frame, track_id, cls, score, box}.
 const normalise = (r) => ({ frame: r.frame, track_id: r.track_id, cls: r.cls ?? "", score: r.score ?? null,
@@ -26,6 +27,7 @@ class Player {
     this.speed = 1;
     this.timer = null;
     this.byFrame = new Map();
+    this.errors = null;  // frame -> a run's errors in it (errorsBar), drawn over its boxes
     this.listeners = [];
     this.redrawTimeline = null;
     canvas.width = clip.width;
@@ -80,6 +82,25 @@ class Player {
       ctx.fillStyle = "#000";
       ctx.fillText(label, x1 + 4 - line / 2, Math.max(h, y1) - 2);
     }
+    const errors = this.errors?.get(frame);
+    if (errors) {
+      const marks = [...errors.misses.map((e) => [e, ERROR_STYLE.miss, `missed #${e.track_id ?? "?"}`]),
+        ...errors.false_positives.map((e) => [e, ERROR_STYLE.fp, `false positive #${e.track_id ?? "?"}`]),
+        ...errors.switches.map((e) => [e, ERROR_STYLE.switch, `ID switch to #${e.track_id ?? "?"} (${e.kind})`])];
+      for (const [{ box: [x1, y1, x2, y2] }, style, label] of marks) {
+        ctx.lineWidth = 2 * line;
+        ctx.strokeStyle = style.color;
+        ctx.setLineDash(style.dash ? [2 * line, 2 * line] : []);
+        ctx.strokeRect(x1 - line, y1 - line, x2 - x1 + 2 * line, y2 - y1 + 2 * line);
+        ctx.setLineDash([]);
+        const w = ctx.measureText(label).width + 8;
+        const h = parseInt(ctx.font, 10) + 4;
+        ctx.fillStyle = style.color;
+        ctx.fillRect(x1 - line, Math.min(canvas.height - h, y2 + line), w, h);
+        ctx.fillStyle = "#fff";
+        ctx.fillText(label, x1 + 4 - line, Math.min(canvas.height, y2 + line + h) - 2);
+      }
+    }
   }
 
   toggle() {
@@ -109,7 +130,7 @@ function trackTimeline(player, boxes) {
   const rowH = 14, labelW = 120, n = player.clip.num_frames;
   const canvas = el("canvas", { class: "timeline", "data-testid": "track-timeline" });
   const detail = el("div", { class: "muted", "data-testid": "track-detail" },
-    list.length ? `${list.length} track${list.length === 1 ? "" : "s"} — click a row for details, anywhere to seek.` : "No tracks on this clip.");
+    list.length ? `${counted(list.length, "track")} — click a row for details, anywhere to seek.` : "No tracks on this clip.");
   const draw = () => {
     const width = canvas.clientWidth || 900;
     canvas.width = width * devicePixelRatio;
@@ -144,6 +165,39 @@ function trackTimeline(player, boxes) {
   player.redrawTimeline = draw;
   requestAnimationFrame(draw);
   return el("div", {}, canvas, el("div", { style: "margin-top:8px" }, detail));
+}
+
+// How the errors of a run are drawn: a true box it misses dashed, its false positives and ID switches solid.
+const ERROR_STYLE = { miss: { color: "#dc2626", dash: true }, fp: { color: "#dc2626", dash: false },
+  switch: { color: "#d97706", dash: false } };
+
+// Where a run errs against the clip's labels, as its latest evaluate job found (`GET /v1/runs/{id}/errors`):
+// drawn over the frames while the box is ticked, counted, and stepped through error by error.
+async function errorsBar(player, run) {
+  if (!run.metrics?.errors) {
+    return el("div", { class: "controls muted", "data-testid": "run-errors" }, "Where this run errs shows once it is evaluated. ",
+      el("a", { class: "button secondary writes", href: `/web/jobs.html?kind=evaluate&run_id=${run.id}` }, "Evaluate…"));
+  }
+  const found = await api(`/v1/runs/${run.id}/errors`);
+  const byFrame = new Map(found.frames.map((f) => [f.frame, f]));
+  const frames = found.frames.map((f) => f.frame);
+  const show = el("input", { type: "checkbox", checked: true, "aria-label": "Show errors", onchange: () => {
+    player.errors = show.checked ? byFrame : null;
+    player.draw();
+  } });
+  const step = (forward) => {
+    const next = forward ? frames.find((f) => f > player.frame) : frames.findLast((f) => f < player.frame);
+    if (next !== undefined) player.seek(next);
+  };
+  player.errors = byFrame;
+  const { FN, FP, IDSW } = found.counts;
+  return el("div", { class: "controls", "data-testid": "run-errors" },
+    el("label", {}, show, " Errors against the labels:"),
+    el("span", { "data-testid": "error-counts" }, `${FN} missed · ${counted(FP, "false positive")} · ${counted(IDSW, "ID switch", "ID switches")} `
+      + `in ${counted(frames.length, "frame")}`),
+    el("span", { class: "muted" }, `(evaluate job ${found.job_id}, ${found.protocol}, IoU ${found.iou})`),
+    el("button", { class: "secondary", disabled: !frames.length || null, onclick: () => step(false) }, "‹ Previous error"),
+    el("button", { class: "secondary", disabled: !frames.length || null, onclick: () => step(true) }, "Next error ›"));
 }
 
 async function runBoxes(runId, numFrames) {
@@ -219,10 +273,14 @@ shell("clips", async (main) => {
     el("option", { value: "gt" }, `Ground truth (${gt.length} boxes)`),
     runs.map((r) => el("option", { value: r.id, selected: r.id === wanted }, `Run ${r.id}`)));
   const timelineBox = el("div");
+  const errorsBox = el("div");
   const message = el("div");
   const useSource = async () => {
     try {
-      const boxes = source.value === "gt" ? gt : await runBoxes(Number(source.value), clip.num_frames);
+      const run = runs.find((r) => String(r.id) === source.value);
+      const boxes = run ? await runBoxes(run.id, clip.num_frames) : gt;
+      player.errors = null;
+      errorsBox.replaceChildren(run && clip.num_annotations ? await errorsBar(player, run) : "");
       player.setBoxes(boxes);
       timelineBox.replaceChildren(trackTimeline(player, boxes));
       message.replaceChildren();
@@ -250,7 +308,7 @@ shell("clips", async (main) => {
       el("div", { class: "grow" },
         el("div", { class: "panel" },
           el("div", { class: "player" }, canvas),
-          el("div", { class: "controls" }, play, slider, counter, speed, source)),
+          el("div", { class: "controls" }, play, slider, counter, speed, source), errorsBox),
         message,
         el("div", { class: "panel" }, el("h2", {}, "Tracks"), timelineBox)),
       el("div", { class: "panel", style: "width:300px" }, el("h2", {}, "Details"),

@@ -35,7 +35,10 @@ shell("runs", async (main) => {
           el("dt", {}, "Source"), el("dd", {}, run.source),
           el("dt", {}, "Model"), el("dd", {}, run.model_version_id ?? "—"),
           el("dt", {}, "Job"), el("dd", {}, run.job_id != null ? el("a", { href: `/web/job.html?id=${run.job_id}` }, run.job_id) : "—"),
-          el("dt", {}, "Created"), el("dd", {}, when(run.created_at))),
+          el("dt", {}, "Created"), el("dd", {}, when(run.created_at)),
+          ...(run.metrics?.errors && run.clip_id != null ? [el("dt", {}, "Errors"), el("dd", { "data-testid": "run-error-counts" },
+            el("a", { href: `/web/clip.html?id=${run.clip_id}&run=${id}` }, `${run.metrics.errors.FN} FN · ${run.metrics.errors.FP} FP · `
+              + `${run.metrics.errors.IDSW} IDSW (see them)`))] : [])),
         el("div", { class: "controls" },
           el("a", { class: "button secondary writes", href: `/web/jobs.html?kind=evaluate&run_id=${id}` }, "Evaluate…"),
           el("a", { class: "button secondary writes", href: `/web/jobs.html?kind=render&run_id=${id}` }, "Render video…"), remove)),

@@ -3,6 +3,8 @@ and the depth of 3D centres for static and moving objects); the figures go to Tr
 
 from __future__ import annotations
 
+import json
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
 from pydantic import BaseModel, Field, model_validator
@@ -10,6 +12,7 @@ from pydantic import BaseModel, Field, model_validator
 from worker.jobs.base import JobContext, JobFailed, load_clip
 
 if TYPE_CHECKING:
+    from model.metrics.errors import Boxes
     from model.metrics.protocols import SequenceFiles
     from model.metrics.track_depth import DepthPairs
 
@@ -42,10 +45,27 @@ def mot_ground_truth(labels) -> str:
                    f"{o.bbox[3] - o.bbox[1]},1,-1,-1,-1\n" for o in labels if o.track_id >= 0 and o.type != "DontCare")
 
 
-def _sequence(ctx: JobContext, params: Params, run_id: int, name: str,
-              clips: dict) -> tuple[SequenceFiles, DepthPairs]:
+@dataclass
+class Scored:
+    """One run as a sequence of the evaluation: its files, its depth pairs, and its boxes and its clip's true
+    ones by frame (`model.metrics.errors` names the errors' boxes with them)."""
+
+    files: SequenceFiles
+    depth: DepthPairs
+    truth: Boxes
+    run: Boxes
+
+
+def _boxes(rows) -> Boxes:
+    by_frame: Boxes = {}
+    for frame, track_id, box in rows:
+        by_frame.setdefault(frame, []).append((track_id, tuple(box)))
+    return by_frame
+
+
+def _sequence(ctx: JobContext, params: Params, run_id: int, name: str, clips: dict) -> Scored:
     """One run as a sequence of the evaluation (its results and its clip's ground truth written under
-    `name`), and its depth pairs; each clip is materialised once, however many runs it has."""
+    `name`); each clip is materialised once, however many runs it has."""
     from model.metrics.protocols import SequenceFiles
     from model.metrics.track_depth import depth_pairs
     from model.track.io import format_tracks
@@ -75,7 +95,8 @@ def _sequence(ctx: JobContext, params: Params, run_id: int, name: str,
         result.write_text(format_tracks(states, "mot"))
         gt.write_text(mot_ground_truth(seq.labels))
     num_frames = max([seq.num_frames, *(o.frame + 1 for o in seq.labels), *(s.frame + 1 for s in states)])
-    return SequenceFiles(name, gt, result, num_frames), depth_pairs(seq.labels, states, seq.poses)
+    return Scored(SequenceFiles(name, gt, result, num_frames), depth_pairs(seq.labels, states, seq.poses),
+                  _boxes((o.frame, o.track_id, o.bbox) for o in seq.labels), _boxes((s.frame, s.track_id, s.box) for s in states))
 
 
 def _summary(tracking: dict, depth: dict) -> dict:
@@ -84,31 +105,48 @@ def _summary(tracking: dict, depth: dict) -> dict:
             "depth_count": depth["all"]["count"]}
 
 
+def errors_file(run_id: int) -> str:
+    """The job file of a run's errors (`model.metrics.errors`), which the run's metrics name with the job."""
+    return f"errors-{run_id}.json"
+
+
 def run(ctx: JobContext, params: Params) -> dict:
     from model.formats.errors import FormatError
-    from model.metrics.evaluate import evaluate, json_safe
+    from model.metrics.errors import frame_errors
+    from model.metrics.evaluate import evaluate_data, json_safe
+    from model.metrics.mot import accumulate
+    from model.metrics.protocols import preprocess
     from model.metrics.track_depth import pooled, split_metrics
     from server.db.models import TrackRun
 
-    runs, clips, sequences, pairs = params.runs(), {}, [], []
+    runs, clips = params.runs(), {}
+    scored = []
     for i, run_id in enumerate(runs):
         ctx.progress(0.6 * i / len(runs), f"materialize run {i + 1}/{len(runs)}")
-        sequence, depth = _sequence(ctx, params, run_id, f"{i:04d}", clips)
-        sequences.append(sequence)
-        pairs.append(depth)
+        scored.append(_sequence(ctx, params, run_id, f"{i:04d}", clips))
     ctx.progress(0.6, "scoring")
     try:
-        scores = evaluate(sequences, params.protocol, params.cls)
+        data = preprocess([s.files for s in scored], params.protocol, params.cls)
     except FormatError as exc:
         raise JobFailed(str(exc)) from exc
-    per_run = {run_id: json_safe({"protocol": params.protocol, "tracking": scores[s.name], "depth": split_metrics(*p)})
-               for run_id, s, p in zip(runs, sequences, pairs, strict=True)}
+    accumulators = {name: accumulate(sequence) for name, sequence in data.items()}
+    scores = evaluate_data(data, accumulators)
+    per_run = {}
+    for run_id, s in zip(runs, scored, strict=True):
+        name = s.files.name
+        errors = frame_errors(data[name], accumulators[name].mot_events, params.protocol, s.truth, s.run)
+        (ctx.workdir / errors_file(run_id)).write_text(json.dumps({"run_id": run_id, "job_id": ctx.job_id, **errors}))
+        ctx.storage.put_file(f"jobs/{ctx.job_id}/{errors_file(run_id)}", ctx.workdir / errors_file(run_id))
+        per_run[run_id] = json_safe({"protocol": params.protocol, "tracking": scores[name], "depth": split_metrics(*s.depth),
+                                     "errors": {"job_id": ctx.job_id, "file": errors_file(run_id), **errors["counts"]}})
     with ctx.session() as session:
         for run_id, metrics in per_run.items():
             session.get(TrackRun, run_id).metrics = metrics
     ctx.progress(1.0, "done")
+    files = [errors_file(run_id) for run_id in runs]
     if params.run_ids is None:
-        return {"run_id": params.run_id, **_summary(per_run[params.run_id]["tracking"], per_run[params.run_id]["depth"])}
-    combined = json_safe({"tracking": scores["COMBINED"], "depth": split_metrics(*pooled(pairs))})
+        return {"run_id": params.run_id, **_summary(per_run[params.run_id]["tracking"], per_run[params.run_id]["depth"]),
+                "files": files}
+    combined = json_safe({"tracking": scores["COMBINED"], "depth": split_metrics(*pooled([s.depth for s in scored]))})
     return {"run_ids": runs, **_summary(combined["tracking"], combined["depth"]), "combined": combined,
-            "runs": {str(run_id): _summary(m["tracking"], m["depth"]) for run_id, m in per_run.items()}}
+            "runs": {str(run_id): _summary(m["tracking"], m["depth"]) for run_id, m in per_run.items()}, "files": files}

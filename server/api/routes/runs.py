@@ -15,7 +15,7 @@ from fastapi.responses import StreamingResponse
 from sqlalchemy import Select, select
 from sqlalchemy.orm import Session
 
-from server.api.deps import IN_USE, SessionDep, TeamDep, owned, page_of, refuse_while_used
+from server.api.deps import IN_USE, SessionDep, StorageDep, TeamDep, owned, page_of, refuse_while_used
 from server.api.schemas_runs import RunOut, TrackBoxOut
 from server.db.models import Clip, Team, TrackBox, TrackRun
 from server.db.session import new_session
@@ -145,6 +145,20 @@ def run_tracks(run_id: int, session: SessionDep, team: TeamDep,
     owned(session, TrackRun, run_id, team)
     _frame_range(frame_from, frame_to)
     return run_boxes(session, run_id, frame_from, frame_to)
+
+
+@router.get("/{run_id}/errors", responses={200: {"content": {"application/json": {}}},
+                                          404: {"description": "the run, or an evaluation of it, is not there"}})
+def run_errors(run_id: int, session: SessionDep, team: TeamDep, storage: StorageDep) -> Response:
+    """Where the run errs against its clip's labels, frame by frame, as its latest evaluate job found:
+    the true boxes it misses, its false positives and its ID switches (`model.metrics.errors`)."""
+    run = owned(session, TrackRun, run_id, team)
+    made = (run.metrics or {}).get("errors")
+    key = f"jobs/{made['job_id']}/{made['file']}" if made else None
+    if key is None or not storage.exists(key):
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"run {run_id} has not been evaluated: submit an evaluate "
+                            f"job of it (POST /v1/jobs {{\"kind\": \"evaluate\", \"params\": {{\"run_id\": {run_id}}}}})")
+    return Response(storage.get_bytes(key), media_type="application/json")
 
 
 @router.get("/{run_id}/export", responses={200: {"content": {"text/plain": {}, "application/json": {},
