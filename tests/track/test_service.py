@@ -295,26 +295,32 @@ def test_track_job_with_a_model_version(api_client: TestClient, auth_headers: di
         assert bad.status_code == 422 and word in bad.text, bad.text
 
 
-def test_an_evaluated_run_lists_its_errors_frame_by_frame(api_client: TestClient, auth_headers: dict, run_job,
-                                                          tiny_kitti, zip_dir, tmp_path: Path) -> None:
-    """A run that misses the car in frame 2, takes it back under another id in frame 3 and adds a box on
-    nothing in frame 4: GET /v1/runs/{id}/errors lists that miss, that switch and that false positive, as the
-    evaluation counts them (FN, IDSW, FP), under either protocol."""
+def _erring_run(client: TestClient, headers: dict, tiny_kitti, zip_dir, tmp_path: Path) -> tuple[list, int]:
+    """A clip of one car over 6 frames, and a run that misses it in frame 2, takes it back under another id
+    (6 for 5) in frame 3 and adds a box on nothing (track 9) in frame 4: the labels and the run's id."""
     from model.formats.kitti import read_labels
     from server.db.models import TrackBox, TrackRun
     from server.db.session import session_scope
 
     root = tiny_kitti(tmp_path / "kitti", frames=6)
     labels = read_labels(root / "training" / "label_02" / "0000.txt")
-    clip = _upload_kitti(api_client, auth_headers, root, zip_dir)
+    clip = _upload_kitti(client, headers, root, zip_dir)
     with session_scope() as session:
-        run = TrackRun(team_id=_team_id(api_client, auth_headers), clip_id=clip["id"], source="upload", config={})
+        run = TrackRun(team_id=_team_id(client, headers), clip_id=clip["id"], source="upload", config={})
         session.add(run)
         session.flush()
         boxes = [(o.frame, 5 if o.frame < 2 else 6, o.bbox) for o in labels if o.frame != 2] + [(4, 9, (60.0, 10.0, 90.0, 50.0))]
         session.add_all(TrackBox(run_id=run.id, frame=f, track_id=t, cls="Car", score=0.9, x1=b[0], y1=b[1], x2=b[2], y2=b[3])
                         for f, t, b in boxes)
-        run_id = run.id
+        return labels, run.id
+
+
+def test_an_evaluated_run_lists_its_errors_frame_by_frame(api_client: TestClient, auth_headers: dict, run_job,
+                                                          tiny_kitti, zip_dir, tmp_path: Path) -> None:
+    """A run that misses the car in frame 2, takes it back under another id in frame 3 and adds a box on
+    nothing in frame 4: GET /v1/runs/{id}/errors lists that miss, that switch and that false positive, as the
+    evaluation counts them (FN, IDSW, FP), under either protocol."""
+    labels, run_id = _erring_run(api_client, auth_headers, tiny_kitti, zip_dir, tmp_path)
     url = f"/v1/runs/{run_id}/errors"
     assert "submit an evaluate job" in api_client.get(url, headers=auth_headers).json()["detail"]
     for protocol in ("kitti", "mot"):
@@ -331,3 +337,45 @@ def test_an_evaluated_run_lists_its_errors_frame_by_frame(api_client: TestClient
              "switches": [{"track_id": 6, "box": car[3], "kind": "reborn", "gap": 1}]},
             {"frame": 4, "misses": [], "false_positives": [{"track_id": 9, "box": [60.0, 10.0, 90.0, 50.0]}], "switches": []}]
         assert api_client.get(f"/v1/jobs/{job['id']}/files/{job['result']['files'][0]}", headers=auth_headers).json() == errors
+
+
+def test_a_reviewer_corrects_a_runs_tracks(api_client: TestClient, auth_headers: dict, run_job, make_team, tiny_kitti,
+                                           zip_dir, tmp_path: Path) -> None:
+    """Split, merge, class and delete edits change the run's boxes atomically; what cannot apply is refused,
+    naming its field, and changes nothing; the errors they fix are gone at the next evaluation."""
+    _, run_id = _erring_run(api_client, auth_headers, tiny_kitti, zip_dir, tmp_path)
+    url = f"/v1/runs/{run_id}/edits"
+
+    def tracks() -> dict[int, list[tuple[int, str]]]:
+        boxes = api_client.get(f"/v1/runs/{run_id}/tracks", headers=auth_headers).json()
+        return {t: [(b["frame"], b["cls"]) for b in boxes if b["track_id"] == t] for t in sorted({b["track_id"] for b in boxes})}
+
+    assert run_job(api_client, auth_headers, "evaluate", {"run_id": run_id})["result"]["IDSW"] == 1
+    before = tracks()
+    for edit, status, field in (({"op": "merge", "track_id": 9, "into": 6}, 409, "into"),  # both in frame 4
+                                ({"op": "merge", "track_id": 6, "into": 6}, 422, "into"),
+                                ({"op": "split", "track_id": 6, "from_frame": 3}, 422, "from_frame"),  # its first frame
+                                ({"op": "delete", "track_id": 6, "frame_from": 0, "frame_to": 1}, 422, "frame_from"),
+                                ({"op": "delete", "track_id": 7}, 404, "track_id")):
+        refused = api_client.post(url, headers=auth_headers, json=edit)
+        assert refused.status_code == status and refused.json()["detail"]["field"] == field, refused.text
+    assert "frame(s) 4" in api_client.post(url, headers=auth_headers, json={"op": "merge", "track_id": 9, "into": 6}).text
+    assert tracks() == before and api_client.get(f"/v1/runs/{run_id}", headers=auth_headers).json()["metrics"] is not None
+
+    split = api_client.post(url, headers=auth_headers, json={"op": "split", "track_id": 6, "from_frame": 5}).json()
+    assert split == {"run_id": run_id, "op": "split", "boxes": 1, "track_id": 10}  # the run's largest id + 1
+    assert api_client.post(url, headers=auth_headers, json={"op": "merge", "track_id": 10, "into": 6}).json()["boxes"] == 1
+    assert api_client.post(url, headers=auth_headers, json={"op": "merge", "track_id": 6, "into": 5}).json()["track_id"] == 5
+    assert api_client.post(url, headers=auth_headers, json={"op": "class", "track_id": 5, "cls": "Van"}).json()["boxes"] == 5
+    deleted = api_client.post(url, headers=auth_headers, json={"op": "delete", "track_id": 9}).json()
+    assert (deleted["boxes"], deleted["track_id"]) == (1, None)
+    assert tracks() == {5: [(f, "Van") for f in (0, 1, 3, 4, 5)]}
+    run = api_client.get(f"/v1/runs/{run_id}", headers=auth_headers).json()
+    assert run["metrics"] is None and [e["op"] for e in run["config"]["edits"]] == ["split", "merge", "merge", "class", "delete"]
+    assert api_client.get(f"/v1/runs/{run_id}/errors", headers=auth_headers).status_code == 404  # evaluate it again
+    other = {"Authorization": f"Bearer {make_team('other')}"}
+    assert api_client.post(url, headers=other, json={"op": "delete", "track_id": 5}).status_code == 404
+    api_client.post(url, headers=auth_headers, json={"op": "class", "track_id": 5, "cls": "Car"})
+    again = run_job(api_client, auth_headers, "evaluate", {"run_id": run_id})
+    assert api_client.get(f"/v1/runs/{run_id}/errors", headers=auth_headers).json()["counts"] == {"FN": 1, "FP": 0, "IDSW": 0}
+    assert again["result"]["IDSW"] == 0

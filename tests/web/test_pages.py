@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from web_service import FRAMES, HEIGHT, OBJECTS, Service, api, kitti_zip
+from web_service import FRAMES, HEIGHT, OBJECTS, WIDTH, Service, api, kitti_zip
 
 from model.viz.data import track_colors
 
@@ -883,8 +883,8 @@ def test_clip_page_shows_where_an_evaluated_run_errs(browser: object, service: S
         assert client.get(f"/v1/jobs/{job['id']}").json()["state"] == "succeeded"
     page = open_page(browser, service, service.other_key)
     page.goto(f"/web/clip.html?id={clip['id']}&run={run_id}")
+    page.get_by_test_id("frame-counter").filter(has_text=f"1 / {FRAMES}").wait_for()  # loaded: the first frame shown
     counts = page.get_by_test_id("error-counts")
-    counts.wait_for()
     assert counts.inner_text() == "1 missed · 1 false positive · 1 ID switch in 3 frames"
     errors = page.get_by_test_id("run-errors")
     for frame in (3, 5, 7):  # 1-based, as the counter shows them: the miss, the switch, the false positive
@@ -897,6 +897,35 @@ def test_clip_page_shows_where_an_evaluated_run_errs(browser: object, service: S
     page.get_by_test_id("frame-counter").filter(has_text="5 / ").wait_for()
     page.goto(f"/web/run.html?id={run_id}")  # the run page counts them and links to them
     assert page.get_by_test_id("run-error-counts").inner_text() == "1 FN · 1 FP · 1 IDSW (see them)"
+
+    page.on("dialog", lambda dialog: dialog.accept())  # then the reviewer corrects the tracks and keeps them as labels
+    page.goto(f"/web/clip.html?id={clip['id']}&run={run_id}")
+    canvas, edits = page.get_by_test_id("frame-canvas"), page.get_by_test_id("run-edits")
+    page.get_by_test_id("frame-counter").filter(has_text=f"1 / {FRAMES}").wait_for()  # loaded: the first frame shown
+
+    def choose(frame: int, x: float, y: float) -> None:
+        page.locator("input[aria-label=Frame]").fill(str(frame))
+        page.get_by_test_id("frame-counter").filter(has_text=f"{frame + 1} / ").wait_for()
+        scale = canvas.bounding_box()["width"] / WIDTH
+        canvas.click(position={"x": x * scale, "y": y * scale})
+
+    box = car[4]
+    choose(4, (box["x1"] + box["x2"]) / 2, (box["y1"] + box["y2"]) / 2)
+    edits.get_by_test_id("chosen-track").filter(has_text="Track #6 (Car)").wait_for()
+    edits.get_by_label("Merge into").select_option("5")
+    edits.get_by_role("button", name="Merge into").click()
+    page.get_by_test_id("track-detail").filter(has_text="2 tracks").wait_for()  # 5 and the false one, 9
+    page.get_by_test_id("run-errors").filter(has_text="once it is evaluated").wait_for()
+    choose(6, 275, 45)
+    edits.get_by_test_id("chosen-track").filter(has_text="Track #9").wait_for()
+    keep(page, "clip-run-edits")
+    edits.get_by_role("button", name="Delete track").click()
+    page.get_by_test_id("track-detail").filter(has_text="1 track").wait_for()
+    edits.get_by_role("button", name="Use as the clip's labels").click()
+    page.get_by_role("option", name="Ground truth (7 boxes)").wait_for(state="attached")
     with api(service, service.other_key) as client:
+        labels = client.get(f"/v1/clips/{clip['id']}/annotations").json()
+        assert sorted(b["frame"] for b in labels) == [0, 1, 3, 4, 5, 6, 7] and {b["track_id"] for b in labels} == {5}
+        assert [e["op"] for e in client.get(f"/v1/runs/{run_id}").json()["config"]["edits"]] == ["merge", "delete"]
         assert client.delete(f"/v1/runs/{run_id}").status_code == 204
         assert client.delete(f"/v1/clips/{clip['id']}").status_code == 204

@@ -28,7 +28,17 @@ class Player {
     this.timer = null;
     this.byFrame = new Map();
     this.errors = null;  // frame -> a run's errors in it (errorsBar), drawn over its boxes
+    this.chosen = null;  // the track chosen for an edit (editBar), outlined
+    this.onPick = null;  // called with the box clicked (or null)
     this.listeners = [];
+    canvas.addEventListener("click", (e) => {
+      const r = canvas.getBoundingClientRect();
+      const [x, y] = [(e.clientX - r.left) * (canvas.width / r.width), (e.clientY - r.top) * (canvas.height / r.height)];
+      const area = ({ box: [x1, y1, x2, y2] }) => (x2 - x1) * (y2 - y1);
+      const hit = (this.byFrame.get(this.frame) ?? []).filter(({ box: [x1, y1, x2, y2] }) => x >= x1 && x <= x2 && y >= y1 && y <= y2)
+        .sort((a, b) => area(a) - area(b))[0];
+      this.onPick?.(hit ?? null);
+    });
     this.redrawTimeline = null;
     canvas.width = clip.width;
     canvas.height = clip.height;
@@ -81,6 +91,11 @@ class Player {
       ctx.fillRect(x1 - line / 2, Math.max(0, y1 - h), w, h);
       ctx.fillStyle = "#000";
       ctx.fillText(label, x1 + 4 - line / 2, Math.max(h, y1) - 2);
+      if (b.track_id === this.chosen) {
+        ctx.lineWidth = line;
+        ctx.strokeStyle = "#fff";
+        ctx.strokeRect(x1 - 2 * line, y1 - 2 * line, x2 - x1 + 4 * line, y2 - y1 + 4 * line);
+      }
     }
     const errors = this.errors?.get(frame);
     if (errors) {
@@ -200,6 +215,53 @@ async function errorsBar(player, run) {
     el("button", { class: "secondary", disabled: !frames.length || null, onclick: () => step(true) }, "Next error ›"));
 }
 
+// Corrections of a run's tracks (POST /v1/runs/{id}/edits): a click on a box chooses its track, which then
+// merges into another, splits from this frame on, takes a class, or goes (its box here, or all of it);
+// and the run's tracks, once right, become the clip's labels. `reload` shows the run again after an edit.
+function editBar(player, run, clip, boxes, reload, message) {
+  const chosen = el("span", { "data-testid": "chosen-track" }, "Click a box to choose its track.");
+  const into = el("select", { "aria-label": "Merge into" });
+  const cls = el("input", { type: "text", "aria-label": "Class", style: "width:110px" });
+  const ids = [...new Set(boxes.map((b) => b.track_id))].sort((a, b) => a - b);
+  const actions = el("span", { class: "controls", style: "display:none" });
+  const send = async (change, question) => {
+    if (question && !confirm(question)) return;
+    try { await api(`/v1/runs/${run.id}/edits`, { method: "POST", body: { track_id: player.chosen, ...change } }); }
+    catch (error) { showError(message, error); return; }
+    run.metrics = null;  // the server dropped them: they no longer hold
+    await reload();
+  };
+  const pick = (box) => {
+    player.chosen = box?.track_id ?? null;
+    actions.style.display = box ? "" : "none";
+    chosen.textContent = box ? `Track #${box.track_id} (${box.cls || "no class"}):` : "Click a box to choose its track.";
+    into.replaceChildren(...ids.filter((i) => i !== player.chosen).map((i) => el("option", { value: i }, `#${i}`)));
+    if (box) cls.value = box.cls;
+    player.draw();
+  };
+  player.onPick = pick;
+  pick((player.byFrame.get(player.frame) ?? []).find((b) => b.track_id === player.chosen) ?? null);
+  const button = (label, onclick) => el("button", { class: "secondary", onclick }, label);
+  actions.append(
+    button("Merge into", () => send({ op: "merge", into: Number(into.value) })), into,
+    button("Split from this frame", () => send({ op: "split", from_frame: player.frame })),
+    button("Set class", () => send({ op: "class", cls: cls.value.trim() })), cls,
+    button("Delete its box here", () => send({ op: "delete", frame_from: player.frame, frame_to: player.frame })),
+    el("button", { class: "danger", onclick: () => send({ op: "delete" }, `Delete track #${player.chosen} from run ${run.id}?`) },
+      "Delete track"));
+  const asLabels = button("Use as the clip's labels", async () => {
+    if (!confirm(`Replace clip ${clip.id}'s ${clip.num_annotations} labels with run ${run.id}'s tracks?`)) return;
+    try {
+      const form = new FormData();
+      form.append("file", await (await api(`/v1/runs/${run.id}/export?format=json`, { raw: true })).blob(), `run-${run.id}.json`);
+      await api(`/v1/clips/${clip.id}/annotations`, { method: "PUT", body: form });
+      location.reload();
+    } catch (error) { showError(message, error); }
+  });
+  return el("div", { class: "controls writes", "data-testid": "run-edits" }, el("strong", {}, "Correct:"), chosen, actions,
+    el("span", { style: "flex:1" }), asLabels);
+}
+
 async function runBoxes(runId, numFrames) {
   return rows(await api(`/v1/runs/${runId}/tracks?frame_from=0&frame_to=${numFrames - 1}`)).map(normalise);
 }
@@ -274,6 +336,7 @@ shell("clips", async (main) => {
     runs.map((r) => el("option", { value: r.id, selected: r.id === wanted }, `Run ${r.id}`)));
   const timelineBox = el("div");
   const errorsBox = el("div");
+  const editBox = el("div");
   const message = el("div");
   const useSource = async () => {
     try {
@@ -282,6 +345,8 @@ shell("clips", async (main) => {
       player.errors = null;
       errorsBox.replaceChildren(run && clip.num_annotations ? await errorsBar(player, run) : "");
       player.setBoxes(boxes);
+      if (!run) player.chosen = player.onPick = null;
+      editBox.replaceChildren(run ? editBar(player, run, clip, boxes, useSource, message) : "");
       timelineBox.replaceChildren(trackTimeline(player, boxes));
       message.replaceChildren();
     } catch (error) { showError(message, error); }
@@ -308,7 +373,7 @@ shell("clips", async (main) => {
       el("div", { class: "grow" },
         el("div", { class: "panel" },
           el("div", { class: "player" }, canvas),
-          el("div", { class: "controls" }, play, slider, counter, speed, source), errorsBox),
+          el("div", { class: "controls" }, play, slider, counter, speed, source), errorsBox, editBox),
         message,
         el("div", { class: "panel" }, el("h2", {}, "Tracks"), timelineBox)),
       el("div", { class: "panel", style: "width:300px" }, el("h2", {}, "Details"),

@@ -16,10 +16,11 @@ from sqlalchemy import Select, select
 from sqlalchemy.orm import Session
 
 from server.api.deps import IN_USE, SessionDep, StorageDep, TeamDep, owned, page_of, refuse_while_used
-from server.api.schemas_runs import RunOut, TrackBoxOut
+from server.api.schemas_runs import RunEdit, RunEditOut, RunOut, TrackBoxOut
 from server.db.models import Clip, Team, TrackBox, TrackRun
 from server.db.session import new_session
 from server.jobs import named_ids
+from server.run_edits import EditRefused, apply_edit
 
 router = APIRouter(prefix="/v1/runs", tags=["runs"])
 MEDIA = {"mot": "text/plain", "kitti": "text/plain", "json": "application/json", "cvat": "application/zip"}
@@ -119,12 +120,36 @@ def get_run(run_id: int, session: SessionDep, team: TeamDep) -> TrackRun:
     return owned(session, TrackRun, run_id, team)
 
 
+def _refuse_while_written(session: Session, team: Team, run: TrackRun) -> None:
+    """409 while a job writes the run (the track job filling it) or scores it (an evaluate job)."""
+    refuse_while_used(session, team, f"run {run.id}", lambda p: p["job_id"] == run.job_id or run.id in named_ids(p, TrackRun))
+
+
+EDIT_REFUSALS = {404: {"description": "the run, or the track the edit names, is not there"},
+                 409: {"description": "a job writes or scores the run, or a merge would give an object two boxes a frame"},
+                 422: {"description": "the edit does not fit the track (a split outside it, a delete of no box)"}}
+
+
+@router.post("/{run_id}/edits", response_model=RunEditOut, responses=EDIT_REFUSALS)
+def edit_run(run_id: int, edit: RunEdit, session: SessionDep, team: TeamDep) -> RunEditOut:
+    """Correct the run's tracks, one edit at a time (merge, split, delete, class: `server.run_edits`). Its
+    metrics are dropped, since they no longer hold: evaluate it again."""
+    run = owned(session, TrackRun, run_id, team)
+    _refuse_while_written(session, team, run)
+    try:
+        changed = apply_edit(session, run, edit)
+    except EditRefused as refused:
+        raise HTTPException(refused.status, {"error": str(refused), "field": refused.field}) from None
+    session.commit()
+    return RunEditOut(run_id=run_id, op=edit.op, **changed)
+
+
 @router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT, responses=IN_USE)
 def delete_run(run_id: int, session: SessionDep, team: TeamDep) -> Response:
     """Delete a run and its boxes. Refused while a job still writes to it (the track job filling it, an
     evaluate job scoring it): cancel the job first. A live stream's run may go; the stream stops saving."""
     run = owned(session, TrackRun, run_id, team)
-    refuse_while_used(session, team, f"run {run_id}", lambda p: p["job_id"] == run.job_id or run_id in named_ids(p, TrackRun))
+    _refuse_while_written(session, team, run)
     session.delete(run)
     session.commit()
     return Response(status_code=status.HTTP_204_NO_CONTENT)
