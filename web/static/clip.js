@@ -163,6 +163,8 @@ function trackTimeline(player, boxes) {
       ctx.fillStyle = css(trackColor(t.id));
       for (const f of t.frames) ctx.fillRect(x(f), y + 2, Math.max(1, x(f + 1) - x(f)), rowH - 4);
     });
+    ctx.fillStyle = ERROR_STYLE.miss.color;  // the frames where the run errs (errorsBar), along the top
+    for (const f of player.errors?.keys() ?? []) ctx.fillRect(x(f), 0, Math.max(2, x(f + 1) - x(f)), 3);
     ctx.fillStyle = "#111827";
     ctx.fillRect(x(player.frame), 0, 1.5, list.length * rowH + 6);
   };
@@ -199,6 +201,7 @@ async function errorsBar(player, run) {
   const show = el("input", { type: "checkbox", checked: true, "aria-label": "Show errors", onchange: () => {
     player.errors = show.checked ? byFrame : null;
     player.draw();
+    player.redrawTimeline?.();
   } });
   const step = (forward) => {
     const next = forward ? frames.find((f) => f > player.frame) : frames.findLast((f) => f < player.frame);
@@ -260,6 +263,16 @@ function editBar(player, run, clip, boxes, reload, message) {
   });
   return el("div", { class: "controls writes", "data-testid": "run-edits" }, el("strong", {}, "Correct:"), chosen, actions,
     el("span", { style: "flex:1" }), asLabels);
+}
+
+// The clip's runs with their headline figures (once evaluated).
+function runList(runs) {
+  if (!runs.length) return el("div", { class: "muted" }, "No runs yet.");
+  return el("ul", { "data-testid": "clip-runs" }, runs.map((r) => {
+    const [hota, mota, idf1] = headline(r);
+    return el("li", {}, el("a", { href: `/web/run.html?id=${r.id}` }, `Run ${r.id}`), " ",
+      el("span", { class: "muted" }, `${when(r.created_at)}${hota === "—" ? "" : ` · HOTA ${hota} · MOTA ${mota} · IDF1 ${idf1}`}`));
+  }));
 }
 
 async function runBoxes(runId, numFrames) {
@@ -337,6 +350,7 @@ shell("clips", async (main) => {
   const timelineBox = el("div");
   const errorsBox = el("div");
   const editBox = el("div");
+  const runsBox = el("div", {}, runList(runs));
   const message = el("div");
   const useSource = async () => {
     try {
@@ -347,6 +361,7 @@ shell("clips", async (main) => {
       player.setBoxes(boxes);
       if (!run) player.chosen = player.onPick = null;
       editBox.replaceChildren(run ? editBar(player, run, clip, boxes, useSource, message) : "");
+      runsBox.replaceChildren(runList(runs));  // an edit drops the run's figures
       timelineBox.replaceChildren(trackTimeline(player, boxes));
       message.replaceChildren();
     } catch (error) { showError(message, error); }
@@ -397,12 +412,7 @@ shell("clips", async (main) => {
         jobs.length ? el("a", { href: `/web/jobs.html?clip=${clip.id}` }, jobs.length < CLIP_JOBS ? "On the jobs page…"
           : "All its jobs…") : "",
         el("h2", { style: "margin-top:16px" }, "3D"), viewerButtons,
-        el("h2", { style: "margin-top:16px" }, "Runs"),
-        runs.length ? el("ul", { "data-testid": "clip-runs" }, runs.map((r) => {
-          const [hota, mota, idf1] = headline(r);
-          return el("li", {}, el("a", { href: `/web/run.html?id=${r.id}` }, `Run ${r.id}`), " ",
-            el("span", { class: "muted" }, `${when(r.created_at)}${hota === "—" ? "" : ` · HOTA ${hota} · MOTA ${mota} · IDF1 ${idf1}`}`));
-        })) : el("div", { class: "muted" }, "No runs yet."))));
+        el("h2", { style: "margin-top:16px" }, "Runs"), runsBox)));
   await useSource();
   await player.seek(0);
 });
