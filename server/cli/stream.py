@@ -216,6 +216,8 @@ def register(app: typer.Typer) -> None:
                 raise typer.BadParameter("a DETS.csv brings its own detections: drop --model-version")
             try:
                 start["columns"], named, frames = dets_frames(source)
+                if named and start["classes"]:
+                    raise typer.BadParameter("the DETS.csv's class column names its classes: drop --classes")
                 start["classes"] = start["classes"] or named
             except FormatError as error:
                 raise typer.BadParameter(str(error)) from None

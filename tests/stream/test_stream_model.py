@@ -115,6 +115,8 @@ def test_a_dets_csv_class_column_names_the_saved_runs_tracks(service, tmp_path) 
         run_id = session.scalar(select(func.max(TrackRun.id)).where(TrackRun.source == "stream"))
         named = dict(session.execute(select(TrackBox.track_id, TrackBox.cls).where(TrackBox.run_id == run_id).distinct()).all())
     assert named == {1: "Van", 2: "Cyclist"}
+    twice = CliRunner().invoke(cli, ["stream", str(dets), "--url", service.url, "--key", service.key, "--classes", "Car"])
+    assert twice.exit_code != 0 and "drop --classes" in twice.output
     columns = ["x1", "y1", "x2", "y2", "score", "class"]
     message = DetectionsMessage(type="frame", frame=3, detections=[[1, 2, 3, 4, 0.9, 0], [1, 2, 3, 4, 0.9, 1.5]])
     with pytest.raises(FormatError, match="frame 3:2: field 'class': class must be a class index"):
