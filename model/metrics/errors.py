@@ -9,6 +9,8 @@ the run (or of the ground truth) that has it in that frame.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -22,6 +24,23 @@ if TYPE_CHECKING:
     from model.metrics.protocols import Protocol
 
 Boxes = dict[int, list[tuple[int, tuple[float, float, float, float]]]]  # frame -> (track id, x1 y1 x2 y2)
+
+
+def boxes_by_frame(rows: Iterable[tuple[int, int, Sequence[float]]]) -> Boxes:
+    """(0-based frame, track id, x1 y1 x2 y2) rows grouped by frame, to name the errors' boxes with."""
+    grouped: Boxes = {}
+    for frame, track_id, box in rows:
+        grouped.setdefault(frame, []).append((track_id, tuple(box)))
+    return grouped
+
+
+def file_boxes(path: Path, protocol: Protocol) -> Boxes:
+    """The boxes of a KITTI label or result file, or of a MOTChallenge one (1-based frames, x y w h)."""
+    from model.formats import kitti, mot
+
+    if protocol == "kitti":
+        return boxes_by_frame((o.frame, o.track_id, o.bbox) for o in kitti.read_labels(path))
+    return boxes_by_frame((r.frame - 1, r.track_id, (r.x, r.y, r.x + r.w, r.y + r.h)) for r in mot.read_gt(path))
 
 
 def _corners(dets: np.ndarray, protocol: Protocol) -> np.ndarray:

@@ -66,12 +66,16 @@ def register(app: typer.Typer) -> None:
         calib: Path = typer.Option(None, "--calib", help="KITTI calib file (with --oxts: poses)"),
         oxts: Path = typer.Option(None, "--oxts", help="KITTI oxts file"),
         json_out: Path = typer.Option(None, "--json", help="also write all figures as JSON here"),
+        errors_out: Path = typer.Option(None, "--errors", help="also write where each sequence errs (its misses, "
+                                        "false positives and ID switches, frame by frame) as JSON here"),
     ) -> None:
         """Score tracking results per sequence and combined."""
         from model.formats.errors import FormatError
         from model.formats.kitti import read_labels
-        from model.metrics.evaluate import SWITCH_COLUMNS, evaluate, format_table, json_safe
-        from model.metrics.protocols import SequenceFiles, last_frame
+        from model.metrics.errors import file_boxes, frame_errors
+        from model.metrics.evaluate import SWITCH_COLUMNS, evaluate_data, format_table, json_safe
+        from model.metrics.mot import accumulate
+        from model.metrics.protocols import SequenceFiles, last_frame, preprocess
         from model.metrics.track_depth import track_depth_metrics
         from model.track.io import format_tracks, read_tracks_json
 
@@ -88,7 +92,12 @@ def register(app: typer.Typer) -> None:
                             depth[name] = track_depth_metrics(read_labels(g), states, _poses(g, name, poses, calib, oxts))
                     frames = max(last_frame(g, protocol.value), last_frame(r, protocol.value)) + 1
                     seqs.append(SequenceFiles(name, g, r, frames))
-                scores = evaluate(seqs, protocol.value, cls)
+                data = preprocess(seqs, protocol.value, cls)
+                accumulators = {name: accumulate(sequence) for name, sequence in data.items()}
+                scores = evaluate_data(data, accumulators)
+                errors = {s.name: frame_errors(data[s.name], accumulators[s.name].mot_events, protocol.value,
+                                               file_boxes(s.gt, protocol.value), file_boxes(s.result, protocol.value))
+                          for s in seqs} if errors_out is not None else {}
         except (FormatError, OSError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
@@ -102,3 +111,7 @@ def register(app: typer.Typer) -> None:
                            f"SqRel {m['sq_rel']:.3f}  RMSE {m['rmse']:.2f}  RMSElog {m['rmse_log']:.3f}")
         if json_out is not None:
             json_out.write_text(json.dumps(json_safe({"tracking": scores, "depth": depth}), indent=2))
+        if errors_out is not None:
+            errors_out.write_text(json.dumps(errors))
+            typer.echo(f"errors -> {errors_out}: " + ", ".join(
+                f"{name} {e['counts']['FN']} FN / {e['counts']['FP']} FP / {e['counts']['IDSW']} IDSW" for name, e in errors.items()))

@@ -167,3 +167,28 @@ def test_track_dets_names_tracks_by_the_class_column(tmp_path: Path):
     assert out.exit_code == 0, out.output
     named = {(r.track_id, r.type) for r in read_labels(tmp_path / "out.txt", with_score=True)}
     assert {cls for _, cls in named} == {"Pedestrian", "Cyclist"} and len(named) == 2
+
+
+@pytest.mark.parametrize("protocol", ["kitti", "mot"])
+def test_eval_writes_where_a_result_errs(tmp_path: Path, protocol: str):
+    """`p3dtrack eval --errors`: the frames where a result misses the car (3), switches its id (4) and adds a
+    box on nothing (5), named by their tracks, counted as the evaluation counts FN, FP and IDSW."""
+    def line(frame: int, track_id: int, x1: float, y1: float, x2: float, y2: float) -> str:
+        if protocol == "kitti":
+            return f"{frame} {track_id} Car 0 0 -10 {x1} {y1} {x2} {y2} 1.5 1.6 3.9 0 1 15 0 0.9\n"
+        return f"{frame + 1},{track_id},{x1},{y1},{x2 - x1},{y2 - y1},1,-1,-1,-1\n"
+
+    gt, res = tmp_path / "gt.txt", tmp_path / "res.txt"
+    car = {f: (100 + 5 * f, 100, 160 + 5 * f, 160) for f in range(8)}
+    gt.write_text("".join(line(f, 3, *car[f]) for f in range(8)))
+    res.write_text("".join(line(f, 1 if f < 4 else 2, *car[f]) for f in range(8) if f != 3) + line(5, 9, 400, 50, 450, 120))
+    out = CliRunner().invoke(app, ["eval", "--gt", str(gt), "--res", str(res), "--protocol", protocol, "--errors",
+                                   str(tmp_path / "errors.json"), "--json", str(tmp_path / "scores.json")])
+    assert out.exit_code == 0, out.output
+    (name, errors), = json.loads((tmp_path / "errors.json").read_text()).items()
+    scores = json.loads((tmp_path / "scores.json").read_text())["tracking"][name]
+    assert errors["counts"] == {"FN": scores["FN"], "FP": scores["FP"], "IDSW": scores["IDSW"]} == {"FN": 1, "FP": 1, "IDSW": 1}
+    assert [(f["frame"], [m["track_id"] for m in f["misses"]], [s["track_id"] for s in f["switches"]],
+             [p["track_id"] for p in f["false_positives"]]) for f in errors["frames"]] == [(3, [3], [], []), (4, [], [2], []),
+                                                                                            (5, [], [], [9])]
+    assert "1 FN / 1 FP / 1 IDSW" in out.output

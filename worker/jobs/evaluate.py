@@ -56,16 +56,10 @@ class Scored:
     run: Boxes
 
 
-def _boxes(rows) -> Boxes:
-    by_frame: Boxes = {}
-    for frame, track_id, box in rows:
-        by_frame.setdefault(frame, []).append((track_id, tuple(box)))
-    return by_frame
-
-
 def _sequence(ctx: JobContext, params: Params, run_id: int, name: str, clips: dict) -> Scored:
     """One run as a sequence of the evaluation (its results and its clip's ground truth written under
     `name`); each clip is materialised once, however many runs it has."""
+    from model.metrics.errors import boxes_by_frame
     from model.metrics.protocols import SequenceFiles
     from model.metrics.track_depth import depth_pairs
     from model.track.io import format_tracks
@@ -96,7 +90,8 @@ def _sequence(ctx: JobContext, params: Params, run_id: int, name: str, clips: di
         gt.write_text(mot_ground_truth(seq.labels))
     num_frames = max([seq.num_frames, *(o.frame + 1 for o in seq.labels), *(s.frame + 1 for s in states)])
     return Scored(SequenceFiles(name, gt, result, num_frames), depth_pairs(seq.labels, states, seq.poses),
-                  _boxes((o.frame, o.track_id, o.bbox) for o in seq.labels), _boxes((s.frame, s.track_id, s.box) for s in states))
+                  boxes_by_frame((o.frame, o.track_id, o.bbox) for o in seq.labels),
+                  boxes_by_frame((s.frame, s.track_id, s.box) for s in states))
 
 
 def _summary(tracking: dict, depth: dict) -> dict:
