@@ -146,7 +146,7 @@ def test_what_a_running_job_uses_is_not_deleted_under_it(api_client: TestClient,
     """A clip a job reads (itself, or through a run it scores) and a run a job writes are refused with the
     job named; once it ends, they go."""
     clip_id = _clip(api_client, auth_headers, tiny_video(tmp_path / "v.mp4", frames=6))
-    slow = {"clip_id": clip_id, "frame_delay_s": 2.0}
+    slow = {"clip_id": clip_id, "frame_delay_s": 5.0}  # 30 s: still running when cancelled on a loaded machine
     probe_id = api_client.post("/v1/jobs", headers=auth_headers, json={"kind": "probe", "params": slow}).json()["id"]
     with session_scope() as session:  # a run, and an evaluate job scoring it on another worker (its row)
         team_id = session.get(Job, probe_id).team_id
@@ -162,7 +162,8 @@ def test_what_a_running_job_uses_is_not_deleted_under_it(api_client: TestClient,
         assert refused.status_code == 409, refused.text
         assert f"job {job_id} (" in refused.json()["detail"] and "cancel it" in refused.json()["detail"]
         assert api_client.get(path, headers=auth_headers).status_code == 200
-    api_client.delete(f"/v1/jobs/{probe_id}", headers=auth_headers)
+    cancelled = api_client.delete(f"/v1/jobs/{probe_id}", headers=auth_headers)
+    assert cancelled.status_code == 200 and cancelled.json()["state"] == "cancelled", cancelled.text
     assert wait_job(api_client, auth_headers, probe_id)["state"] == "cancelled"
     refused = api_client.delete(f"/v1/clips/{clip_id}", headers=auth_headers)  # the evaluate job reads it too
     assert refused.status_code == 409 and f"evaluate job {evaluate_id} (running)" in refused.json()["detail"]
