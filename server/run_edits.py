@@ -1,15 +1,29 @@
 """Corrections of a run's tracks, as a reviewer makes them before the tracks become labels: merge a track
 into another (an ID switch undone), split one from a frame on (two objects on one id), delete a track or
 some of its frames (a false track), set its class. Each edit is one transaction; the run's metrics, which
-no longer hold, are dropped, and its config keeps the list of edits made."""
+no longer hold, are dropped, and its config keeps the list of edits made. A copy of the run, made first,
+keeps the tracker's own output beside the corrected one."""
 
 from __future__ import annotations
 
-from sqlalchemy import delete, func, select, update
+from sqlalchemy import delete, func, insert, literal, select, update
 from sqlalchemy.orm import Session
 
 from server.api.schemas_runs import ClassEdit, DeleteEdit, MergeEdit, SplitEdit
 from server.db.models import TrackBox, TrackRun
+
+
+def copy_run(session: Session, run: TrackRun) -> TrackRun:
+    """A new run with the run's boxes, to correct while the original stays as the tracker left it: the same
+    clip, model and source, no job (its job's outputs are not the copy's), no metrics, `config.copied_from`."""
+    copy = TrackRun(team_id=run.team_id, clip_id=run.clip_id, model_version_id=run.model_version_id, source=run.source,
+                    config={**(run.config or {}), "copied_from": run.id})
+    session.add(copy)
+    session.flush()
+    columns = [c.name for c in TrackBox.__table__.columns if c.name not in ("id", "run_id")]
+    session.execute(insert(TrackBox).from_select(["run_id", *columns], select(
+        literal(copy.id), *(getattr(TrackBox, c) for c in columns)).where(TrackBox.run_id == run.id)))
+    return copy
 
 
 class EditRefused(Exception):

@@ -343,7 +343,10 @@ def test_a_reviewer_corrects_a_runs_tracks(api_client: TestClient, auth_headers:
                                            zip_dir, tmp_path: Path) -> None:
     """Split, merge, class and delete edits change the run's boxes atomically; what cannot apply is refused,
     naming its field, and changes nothing; the errors they fix are gone at the next evaluation."""
-    _, run_id = _erring_run(api_client, auth_headers, tiny_kitti, zip_dir, tmp_path)
+    _, original = _erring_run(api_client, auth_headers, tiny_kitti, zip_dir, tmp_path)
+    copied = api_client.post(f"/v1/runs/{original}/copy", headers=auth_headers)  # the tracker's output stays as it is
+    assert copied.status_code == 201 and copied.json()["config"]["copied_from"] == original, copied.text
+    run_id = copied.json()["id"]
     url = f"/v1/runs/{run_id}/edits"
 
     def tracks() -> dict[int, list[tuple[int, str]]]:
@@ -352,6 +355,8 @@ def test_a_reviewer_corrects_a_runs_tracks(api_client: TestClient, auth_headers:
 
     assert run_job(api_client, auth_headers, "evaluate", {"run_id": run_id})["result"]["IDSW"] == 1
     before = tracks()
+    assert before == {t: [(b["frame"], b["cls"]) for b in api_client.get(f"/v1/runs/{original}/tracks", headers=auth_headers).json()
+                          if b["track_id"] == t] for t in (5, 6, 9)}
     for edit, status, field in (({"op": "merge", "track_id": 9, "into": 6}, 409, "into"),  # both in frame 4
                                 ({"op": "merge", "track_id": 6, "into": 6}, 422, "into"),
                                 ({"op": "split", "track_id": 6, "from_frame": 3}, 422, "from_frame"),  # its first frame
@@ -375,7 +380,9 @@ def test_a_reviewer_corrects_a_runs_tracks(api_client: TestClient, auth_headers:
     assert api_client.get(f"/v1/runs/{run_id}/errors", headers=auth_headers).status_code == 404  # evaluate it again
     other = {"Authorization": f"Bearer {make_team('other')}"}
     assert api_client.post(url, headers=other, json={"op": "delete", "track_id": 5}).status_code == 404
+    assert api_client.post(f"/v1/runs/{original}/copy", headers=other).status_code == 404
     api_client.post(url, headers=auth_headers, json={"op": "class", "track_id": 5, "cls": "Car"})
     again = run_job(api_client, auth_headers, "evaluate", {"run_id": run_id})
     assert api_client.get(f"/v1/runs/{run_id}/errors", headers=auth_headers).json()["counts"] == {"FN": 1, "FP": 0, "IDSW": 0}
     assert again["result"]["IDSW"] == 0
+    assert len(api_client.get(f"/v1/runs/{original}/tracks", headers=auth_headers).json()) == 6  # untouched

@@ -902,6 +902,10 @@ def test_clip_page_shows_where_an_evaluated_run_errs(browser: object, service: S
     page.goto(f"/web/clip.html?id={clip['id']}&run={run_id}")
     canvas, edits = page.get_by_test_id("frame-canvas"), page.get_by_test_id("run-edits")
     page.get_by_test_id("frame-counter").filter(has_text=f"1 / {FRAMES}").wait_for()  # loaded: the first frame shown
+    edits.get_by_role("button", name="Edit a copy").click()  # the tracker's run stays as it is
+    page.wait_for_url(re.compile(rf"run=(?!{run_id}\b)\d+"))
+    original, run_id = run_id, int(re.search(r"run=(\d+)", page.url).group(1))
+    page.get_by_test_id("frame-counter").filter(has_text=f"1 / {FRAMES}").wait_for()
 
     def choose(frame: int, x: float, y: float) -> None:
         page.locator("input[aria-label=Frame]").fill(str(frame))
@@ -927,5 +931,7 @@ def test_clip_page_shows_where_an_evaluated_run_errs(browser: object, service: S
         labels = client.get(f"/v1/clips/{clip['id']}/annotations").json()
         assert sorted(b["frame"] for b in labels) == [0, 1, 3, 4, 5, 6, 7] and {b["track_id"] for b in labels} == {5}
         assert [e["op"] for e in client.get(f"/v1/runs/{run_id}").json()["config"]["edits"]] == ["merge", "delete"]
+        assert len(client.get(f"/v1/runs/{original}/tracks").json()) == 8  # the copy's source: untouched
         assert client.delete(f"/v1/runs/{run_id}").status_code == 204
+        assert client.delete(f"/v1/runs/{original}").status_code == 204
         assert client.delete(f"/v1/clips/{clip['id']}").status_code == 204

@@ -261,8 +261,15 @@ function editBar(player, run, clip, boxes, reload, message) {
       location.reload();
     } catch (error) { showError(message, error); }
   });
+  const copy = button("Edit a copy", async () => {
+    try {
+      const made = await api(`/v1/runs/${run.id}/copy`, { method: "POST" });
+      location.href = `/web/clip.html?id=${clip.id}&run=${made.id}`;
+    } catch (error) { showError(message, error); }
+  });
+  copy.title = "A new run with these boxes, to correct while this one stays as the tracker left it";
   return el("div", { class: "controls writes", "data-testid": "run-edits" }, el("strong", {}, "Correct:"), chosen, actions,
-    el("span", { style: "flex:1" }), asLabels);
+    el("span", { style: "flex:1" }), copy, asLabels);
 }
 
 // The clip's runs with their headline figures (once evaluated).

@@ -41,7 +41,12 @@ shell("runs", async (main) => {
               + `${run.metrics.errors.IDSW} IDSW (see them)`))] : [])),
         el("div", { class: "controls" },
           el("a", { class: "button secondary writes", href: `/web/jobs.html?kind=evaluate&run_id=${id}` }, "Evaluate…"),
-          el("a", { class: "button secondary writes", href: `/web/jobs.html?kind=render&run_id=${id}` }, "Render video…"), remove)),
+          el("a", { class: "button secondary writes", href: `/web/jobs.html?kind=render&run_id=${id}` }, "Render video…"),
+          el("button", { class: "secondary writes", title: "A new run with these boxes, to correct while this one stays as it is",
+            onclick: async () => {
+              try { location.href = `/web/run.html?id=${(await api(`/v1/runs/${id}/copy`, { method: "POST" })).id}`; }
+              catch (error) { showError(message, error); }
+            } }, "Copy"), remove)),
       el("div", { class: "panel grow" }, el("h2", {}, "View and export"), el("div", { class: "controls" }, open3d), exports,
         el("details", {}, el("summary", { class: "muted" }, "Configuration"),
           el("pre", { class: "mono" }, JSON.stringify(run.config ?? {}, null, 2))))),

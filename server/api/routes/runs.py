@@ -20,7 +20,7 @@ from server.api.schemas_runs import RunEdit, RunEditOut, RunOut, TrackBoxOut
 from server.db.models import Clip, Team, TrackBox, TrackRun
 from server.db.session import new_session
 from server.jobs import named_ids
-from server.run_edits import EditRefused, apply_edit
+from server.run_edits import EditRefused, apply_edit, copy_run
 
 router = APIRouter(prefix="/v1/runs", tags=["runs"])
 MEDIA = {"mot": "text/plain", "kitti": "text/plain", "json": "application/json", "cvat": "application/zip"}
@@ -142,6 +142,14 @@ def edit_run(run_id: int, edit: RunEdit, session: SessionDep, team: TeamDep) -> 
         raise HTTPException(refused.status, {"error": str(refused), "field": refused.field}) from None
     session.commit()
     return RunEditOut(run_id=run_id, op=edit.op, **changed)
+
+
+@router.post("/{run_id}/copy", status_code=status.HTTP_201_CREATED, response_model=RunOut)
+def copy_of_run(run_id: int, session: SessionDep, team: TeamDep) -> TrackRun:
+    """A new run with this one's boxes (`config.copied_from`), to correct while this one stays as it is."""
+    copy = copy_run(session, owned(session, TrackRun, run_id, team))
+    session.commit()
+    return copy
 
 
 @router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT, responses=IN_USE)
