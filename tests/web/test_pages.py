@@ -932,6 +932,13 @@ def test_clip_page_shows_where_an_evaluated_run_errs(browser: object, service: S
         assert sorted(b["frame"] for b in labels) == [0, 1, 3, 4, 5, 6, 7] and {b["track_id"] for b in labels} == {5}
         assert [e["op"] for e in client.get(f"/v1/runs/{run_id}").json()["config"]["edits"]] == ["merge", "delete"]
         assert len(client.get(f"/v1/runs/{original}/tracks").json()) == 8  # the copy's source: untouched
+    page.goto(f"/web/run.html?id={run_id}")  # the run page and the list tell the corrected copy from the original
+    assert page.get_by_test_id("run-origin").inner_text() == f" (copy of run {original} · 2 edits)"
+    page.goto(f"/web/runs.html?clip={clip['id']}")
+    page.locator(f"tr[data-run='{run_id}']").get_by_test_id("run-origin").filter(has_text="copy of run").wait_for()
+    assert page.locator(f"tr[data-run='{original}']").get_by_test_id("run-origin").count() == 0
+    keep(page, "runs-copy")
+    with api(service, service.other_key) as client:
         assert client.delete(f"/v1/runs/{run_id}").status_code == 204
         assert client.delete(f"/v1/runs/{original}").status_code == 204
         assert client.delete(f"/v1/clips/{clip['id']}").status_code == 204

@@ -97,6 +97,13 @@ export async function newestAnd(path, key, ids) {
   return [...newest, ...named].sort((a, b) => b.id - a.id);
 }
 
+// Whether a run is the tracker's own output: "copy of run 5 · 2 edits", or "" for an untouched original.
+export function runOrigin(run) {
+  const edits = run.config?.edits?.length ?? 0;
+  return [run.config?.copied_from != null ? `copy of run ${run.config.copied_from}` : "",
+    edits ? `${edits} edit${edits === 1 ? "" : "s"}` : ""].filter(Boolean).join(" · ");
+}
+
 // The team's models, newest first (the models page and the stream page's choice).
 export const teamModels = async () => rows(await api("/v1/models")).sort((a, b) => b.id - a.id);
 

@@ -1,5 +1,5 @@
 // One run: metrics tables and plots, exports (tracks and the 3D scene), the way to the viewers, evaluation and deletion.
-import { api, deleteButton, download, el, param, shell, showError, when } from "/web/app.js";
+import { api, deleteButton, download, el, param, runOrigin, shell, showError, when } from "/web/app.js";
 import { metricsPanels } from "/web/metrics.js";
 
 // The run's tracks as files; CVAT's MOT 1.1 zip opens in CVAT to correct them, and its export uploads back as
@@ -32,7 +32,10 @@ shell("runs", async (main) => {
         el("dl", { class: "facts" },
           el("dt", {}, "Clip"), el("dd", {}, run.clip_id != null ? el("a", { href: `/web/clip.html?id=${run.clip_id}&run=${id}` },
             `clip ${run.clip_id} (play with tracks)`) : "—"),
-          el("dt", {}, "Source"), el("dd", {}, run.source),
+          el("dt", {}, "Source"), el("dd", {}, run.source,
+            runOrigin(run) ? el("span", { class: "muted", "data-testid": "run-origin" }, ` (${runOrigin(run)})`) : ""),
+          ...(run.config?.copied_from != null ? [el("dt", {}, "Copy of"),
+            el("dd", {}, el("a", { href: `/web/run.html?id=${run.config.copied_from}` }, `run ${run.config.copied_from}`))] : []),
           el("dt", {}, "Model"), el("dd", {}, run.model_version_id ?? "—"),
           el("dt", {}, "Job"), el("dd", {}, run.job_id != null ? el("a", { href: `/web/job.html?id=${run.job_id}` }, run.job_id) : "—"),
           el("dt", {}, "Created"), el("dd", {}, when(run.created_at)),

@@ -1,8 +1,8 @@
 // Runs: the team's tracking runs with their headline metrics, narrowed to a clip or a model
 // (`runs.html?model=N&clip=C`) and a page at a time (`&offset=`), the listed runs scored together, every
 // run of the filters' tracks in one zip, and deletion.
-import { deleteButton, download, el, listPage, newestAnd, pageOffset, pager, param, setQuery, shell, showError, teamModels,
-  when, LIST_LIMIT } from "/web/app.js";
+import { deleteButton, download, el, listPage, newestAnd, pageOffset, pager, param, runOrigin, setQuery, shell, showError,
+  teamModels, when, LIST_LIMIT } from "/web/app.js";
 import { headline } from "/web/metrics.js";
 
 function runTable(runs, onDeleted, narrowed) {
@@ -17,7 +17,8 @@ function runTable(runs, onDeleted, narrowed) {
     el("td", { class: "mono" }, r.id),
     el("td", {}, r.clip_id != null ? el("a", { href: `/web/clip.html?id=${r.clip_id}&run=${r.id}`,
       onclick: (e) => e.stopPropagation() }, r.clip_id) : "—"),
-    el("td", {}, r.source), el("td", {}, r.model_version_id ?? "—"),
+    el("td", {}, r.source, runOrigin(r) ? el("div", { class: "muted", "data-testid": "run-origin" }, runOrigin(r)) : null),
+    el("td", {}, r.model_version_id ?? "—"),
     headline(r).map((v) => el("td", { class: "num" }, v)), el("td", { class: "muted" }, when(r.created_at)),
     el("td", {}, deleteButton(`Run ${r.id}`, `/v1/runs/${r.id}`, `Delete run ${r.id} and its tracks?`, onDeleted))))));
 }
