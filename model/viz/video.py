@@ -4,7 +4,8 @@ both write through `write_video`."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections import defaultdict
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 import cv2
@@ -14,6 +15,15 @@ from model.viz.data import track_colors
 
 FOURCC = "VP90"  # the WebM codec OpenCV's FFmpeg build writes everywhere (no H.264 encoder in the wheels)
 Box = tuple[int, str, tuple[float, float, float, float], bool]  # track id, label, x1 y1 x2 y2, filled in a gap
+
+
+def frame_boxes(rows: Iterable[tuple[int, int, str, Sequence[float], bool]]) -> dict[int, list[Box]]:
+    """(0-based frame, track id, class, x1 y1 x2 y2, filled in a gap) rows as each frame's boxes to draw,
+    labelled "id class"."""
+    by_frame: dict[int, list[Box]] = defaultdict(list)
+    for frame, track_id, cls, box, filled in rows:
+        by_frame[frame].append((track_id, f"{track_id} {cls}".strip(), tuple(box), filled))
+    return by_frame
 
 
 def draw_tracks(image: np.ndarray, boxes: list[Box], scale: float = 1.0) -> np.ndarray:

@@ -3,7 +3,6 @@ a tracker's results) or of a stored run, as the service's render job draws them.
 
 from __future__ import annotations
 
-from collections import defaultdict
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated
@@ -43,7 +42,7 @@ def register(app: typer.Typer) -> None:
         from tqdm import tqdm
 
         from model.formats.errors import FormatError
-        from model.viz.video import Box, write_video
+        from model.viz.video import frame_boxes, write_video
 
         if out.suffix.lower() != ".webm":
             raise typer.BadParameter(f"{out.name} is not a .webm file (the video is WebM, VP9)", param_hint="--out")
@@ -57,9 +56,7 @@ def register(app: typer.Typer) -> None:
             except FormatError as error:
                 typer.echo(f"error: {error}", err=True)
                 raise typer.Exit(2) from None
-            by_frame: dict[int, list[Box]] = defaultdict(list)
-            for frame, track_id, cls, box, filled in rows:
-                by_frame[frame].append((track_id, f"{track_id} {cls}".strip(), tuple(box), filled))
+            by_frame = frame_boxes(rows)
 
             def frames() -> Iterator:
                 for frame, image_path in enumerate(seq.image_paths):

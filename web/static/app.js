@@ -220,7 +220,8 @@ export function clipJobLinks(ids, scope) {
 // Whether the page's key is read-only (known once `shell` has asked, before a page's `load` runs).
 export const readOnly = () => document.body.classList.contains("read-only");
 
-// The page shell: navigation and the API key field. `load` runs once a key is known and again when it changes.
+// The page shell: navigation and the API key field. `load(main, team)` runs once a key is known (`team`: GET
+// /v1/team's answer) and again when it changes.
 // With a read-only key the body is marked `read-only`, and what only a full key may do (elements of class
 // `writes`: uploads, job forms and links to them, rename, delete, cancel) is hidden rather than refused.
 export function shell(active, load) {
@@ -245,7 +246,7 @@ export function shell(active, load) {
       document.querySelector("header.top .key").prepend(el("span", { class: "badge readonly", "data-testid": "read-only",
         title: "This key browses the team's clips, jobs, runs and models; changing them takes a full key" }, "read-only key"));
     }
-    return load(main);
+    return load(main, team);
   }).catch((error) => {
     const box = el("div");
     main.prepend(box);

@@ -84,8 +84,7 @@ function newWebhookForm(onCreated) {
   return el("div", { class: "writes", style: "margin-top:12px" }, form);
 }
 
-shell("team", async (main) => {
-  const team = await api("/v1/team");
+shell("team", async (main, team) => {
   const list = el("div", { class: "panel" });
   const refresh = async () => list.replaceChildren(el("h2", {}, "API keys"), keyTable(await api("/v1/team/keys"), refresh));
   const hooks = el("div");

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
+import numpy as np
 from sqlalchemy.orm import Session
 
 if TYPE_CHECKING:
     from model.formats.kitti import KittiSequence
+    from server.storage import Storage
 
 
 class JobCancelled(Exception):
@@ -18,6 +21,18 @@ class JobCancelled(Exception):
 
 class JobFailed(Exception):
     """A failure the user can act on (bad parameters, unusable clip): its message is shown as the job's error."""
+
+
+def stored_frames(storage: Storage, keys: list[str]) -> Iterator[np.ndarray]:
+    """A clip's frames (BGR), decoded one at a time from their storage keys (`server.clips.frame_key`); a frame
+    whose bytes are not an image fails the job, named."""
+    import cv2
+
+    for frame, key in enumerate(keys):
+        image = cv2.imdecode(np.frombuffer(storage.get_bytes(key), np.uint8), cv2.IMREAD_COLOR)
+        if image is None:
+            raise JobFailed(f"frame {frame} ({key}) cannot be decoded")
+        yield image
 
 
 class JobContext(Protocol):

@@ -15,7 +15,7 @@ from sqlalchemy import func, select
 
 from server.clips import frame_key
 from server.db.models import Annotation, Clip
-from worker.jobs.base import JobContext, JobFailed
+from worker.jobs.base import JobContext, JobFailed, stored_frames
 
 KIND = "probe"
 
@@ -37,10 +37,7 @@ def run(ctx: JobContext, params: Params) -> dict:
         num_annotations = session.scalar(select(func.count()).where(Annotation.clip_id == clip.id)) or 0
     picks = set(np.linspace(0, num_frames - 1, min(params.max_thumbnails, num_frames)).round().astype(int).tolist())
     means, thumbs, size = [], [], None
-    for frame, key in enumerate(keys):
-        image = cv2.imdecode(np.frombuffer(ctx.storage.get_bytes(key), np.uint8), cv2.IMREAD_COLOR)
-        if image is None:
-            raise JobFailed(f"frame {frame} ({key}) cannot be decoded")
+    for frame, image in enumerate(stored_frames(ctx.storage, keys)):
         size = (image.shape[1], image.shape[0])
         means.append(float(image.mean()))
         if frame in picks:

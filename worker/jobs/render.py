@@ -3,19 +3,17 @@ to watch or share without the service."""
 
 from __future__ import annotations
 
-from collections import defaultdict
 from collections.abc import Iterator
 
-import cv2
 import numpy as np
 from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 
-from model.viz.video import Box, write_video
+from model.viz.video import Box, frame_boxes, write_video
 from server.clips import frame_key
 from server.db.models import Clip, TrackRun
 from server.storage import Storage
-from worker.jobs.base import JobContext, JobFailed
+from worker.jobs.base import JobContext, JobFailed, stored_frames
 from worker.jobs.track import run_boxes
 
 KIND = "render"
@@ -34,20 +32,10 @@ def run_frames(session: Session, storage: Storage, run: TrackRun) -> tuple[Clip,
     if clip is None:
         raise JobFailed(f"run {run.id} has no clip (uploaded without one, or its clip was deleted): "
                         "there are no frames to draw its tracks on")
-    by_frame: dict[int, list[Box]] = defaultdict(list)
-    for box in run_boxes(session, run.id):
-        by_frame[box.frame].append((box.track_id, f"{box.track_id} {box.cls}", (box.x1, box.y1, box.x2, box.y2),
-                                    box.interpolated))
+    by_frame = frame_boxes((b.frame, b.track_id, b.cls, (b.x1, b.y1, b.x2, b.y2), b.interpolated)
+                           for b in run_boxes(session, run.id))
     keys = [frame_key(clip, f) for f in range(clip.num_frames)]
-
-    def frames() -> Iterator[tuple[np.ndarray, list[Box]]]:
-        for frame, key in enumerate(keys):
-            image = cv2.imdecode(np.frombuffer(storage.get_bytes(key), np.uint8), cv2.IMREAD_COLOR)
-            if image is None:
-                raise JobFailed(f"frame {frame} ({key}) cannot be decoded")
-            yield image, by_frame.get(frame, [])
-
-    return clip, frames()
+    return clip, ((image, by_frame.get(frame, [])) for frame, image in enumerate(stored_frames(storage, keys)))
 
 
 def run(ctx: JobContext, params: Params) -> dict:
