@@ -30,12 +30,13 @@ bench: install checkpoints/kitti-like/train-baseline/model.pt
 	$(BIN)/python bench/run_all.py
 
 # The trained checkpoint of the benchmarks: the `small` network on generated kitti-like clips, with
-# its held-out metrics (checkpoints/kitti-like/metrics.json). About 100 min on 2 CPU cores; interrupted
-# runs continue. LABELS=truth trains it on the true 3D centres instead (Table 4's upper bound).
+# its held-out metrics (checkpoints/kitti-like/metrics.json), the baseline network trained beside it in a
+# second process. About 80 min on 2 CPU cores; interrupted runs continue. LABELS=truth trains it on the
+# true 3D centres instead (Table 4's upper bound).
 LABELS ?= sfm
 CHECKPOINT_DIR := checkpoints/kitti-like$(if $(filter truth,$(LABELS)),-truth,)
 checkpoint: install
-	$(BIN)/python -m model.train.synthetic --out $(CHECKPOINT_DIR) --labels $(LABELS)
+	$(BIN)/python -m model.train.synthetic --out $(CHECKPOINT_DIR) --labels $(LABELS) --jobs 2
 
 # The last file the recipe makes (the baseline network, trained without 3D labels): an older run lacking it resumes.
 checkpoints/kitti-like/train-baseline/model.pt:

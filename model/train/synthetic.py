@@ -44,15 +44,18 @@ NUMERIC_PACKAGES = ("torch", "torchvision", "numpy", "scipy", "pycolmap", "openc
 @dataclass
 class SyntheticRecipe:
     """Clips and schedule; the defaults train the `small` network, and the baseline network beside it, in
-    about 100 minutes on 2 CPU cores.
+    about 80 minutes on 2 CPU cores (`jobs` 2).
 
     More scenes rather than more passes over a few: 32 training clips at half the epochs of 16 (about
     the same steps) gave the full tracker on the validation clips (seeds 700-703, 710-713, kitti-mono)
     HOTA +0.7 and MOTA +3.3 (a better detector), IDF1 -0.9 and 28 more ID switches; 16 clips at half
-    the epochs of 8 had gained HOTA +3.1 (bench/runs.md, "The 32-clip checkpoint"). A 3DRL stage of 2
-    epochs fit the labels better but gave 28 more ID switches and MOTA -0.6 on the same clips."""
+    the epochs of 8 had gained HOTA +3.1 (bench/runs.md, "The 32-clip checkpoint"). 64 clips at the same
+    epochs (twice the steps) gave the full tracker HOTA +3.6 to +7.6 and MOTA +2.7 to +6.1 on the 12
+    held-out clips at four draws, and the 3D representation's margins over the baseline MOTA +0.57 /
+    IDF1 +2.19 on the 24 fresh ones, against +0.20 / +1.14 with 32 ("A thirty-fifth run"). A 3DRL stage
+    of 2 epochs fit the labels better but gave 28 more ID switches and MOTA -0.6 on the same clips."""
 
-    train_clips: int = 32
+    train_clips: int = 64
     heldout_clips: int = 2
     frames: int = 60
     width: int = 624
@@ -283,9 +286,34 @@ def environment() -> dict[str, Any]:
     return env
 
 
-def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True) -> dict[str, Any]:
-    """Run (or finish) every stage; returns what OUT/metrics.json records."""
+def _baseline_child(out: Path, recipe: SyntheticRecipe, threads: int, seconds: Any) -> None:
+    """The baseline network's training in its own process (`jobs` 2): it needs neither labels nor the full network."""
+    import torch
+
+    torch.set_num_threads(threads)
+    start = time.perf_counter()
+    train_baseline_network(out, recipe, lambda message: print(
+        f"[{time.perf_counter() - start:7.0f} s] baseline network: {message}", flush=True))
+    seconds.value = time.perf_counter() - start
+
+
+def _start_baseline(out: Path, recipe: SyntheticRecipe, threads: int) -> tuple[Any, Any]:
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")  # a forked child would share torch's thread pools
+    seconds = context.Value("d", 0.0)
+    child = context.Process(target=_baseline_child, args=(out, recipe, threads, seconds), name="train-baseline")
+    child.start()
+    return child, seconds
+
+
+def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True, jobs: int = 1) -> dict[str, Any]:
+    """Run (or finish) every stage; returns what OUT/metrics.json records. With `jobs` 2 the baseline network
+    trains in a second process beside the full network and its ablation head, each on half the cores' threads
+    (the networks are the same as one after the other at those threads: each run is seeded on its own)."""
     recipe = recipe or SyntheticRecipe()
+    if jobs not in (1, 2):
+        raise ValueError(f"jobs must be 1 or 2, got {jobs}")
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     said = [0]
@@ -321,13 +349,34 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
         discard("train", "train-baseline")
     elif "pseudolabel" in ran and recipe.labels == "sfm":  # new labels: only the network that learns them
         discard("train")
-    trained = timed("train", train_network)
-    if "train" in ran:  # a new network: the ablation network made from the old one is stale
-        discard("train-no3d")
-    ablation = timed("train_no3d", train_gnn_without_3d)
     # The baseline network learns no 3D label, so the SfM and truth recipes would train the same one: truth skips it.
+    beside = None
+    if jobs == 2 and recipe.labels == "sfm" and not (out / "train-baseline" / "model.pt").is_file():
+        import torch
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(max(1, threads // 2))
+        beside = _start_baseline(out, recipe, max(1, threads // 2))
+    try:
+        trained = timed("train", train_network)
+        if "train" in ran:  # a new network: the ablation network made from the old one is stale
+            discard("train-no3d")
+        ablation = timed("train_no3d", train_gnn_without_3d)
+    except BaseException:  # an interrupted run stops both trainings; the next one resumes both
+        if beside is not None:
+            beside[0].terminate()
+            beside[0].join()
+        raise
+    if beside is not None:
+        child, child_seconds = beside
+        child.join()
+        if child.exitcode != 0:
+            raise RuntimeError(f"training the baseline network in its own process failed (exit code "
+                               f"{child.exitcode}; its traceback is above); run again to resume it")
+        seconds["train_baseline"] = round(child_seconds.value, 1)
+        torch.set_num_threads(threads)  # the evaluation has the cores to itself
     baseline = timed("train_baseline", train_baseline_network) if recipe.labels == "sfm" else None
-    record: dict[str, Any] = {"command": recipe.command(out), "recipe": asdict(recipe), "pseudolabels": pseudo,
+    record: dict[str, Any] = {"command": recipe.command(out), "recipe": asdict(recipe), "jobs": jobs, "pseudolabels": pseudo,
                               "training": trained, "training_no3d": ablation, "training_baseline": baseline,
                               "seconds": seconds,
                               "environment": environment()}
@@ -365,12 +414,14 @@ if __name__ == "__main__":
     parser.add_argument("--train-seed", type=int, default=0,
                         help="seed of the network's initialisation and batches (another training run of the same data)")
     parser.add_argument("--train-clips", type=int, default=SyntheticRecipe.train_clips,
-                        help="training clips (seeds 100 on; the same epochs, so more steps): 64 made a far better "
-                             "network at one draw, at twice the time (bench/runs.md, \"A twenty-eighth run\")")
+                        help="training clips (seeds 100 on; the same epochs, so the steps grow with them)")
     parser.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE",
                         help="a training option over the recipe's, e.g. w_depth=0.02 or depth_stages=det,3drl,assoc "
                              "(TrainConfig's names; repeatable): an experiment, recorded in metrics.json")
     parser.add_argument("--no-eval", action="store_true", help="stop after training")
+    parser.add_argument("--jobs", type=int, choices=[1, 2], default=1,
+                        help="2: train the baseline network in a second process beside the full network "
+                             "(each on half the threads; `make checkpoint` on 2 cores)")
     args = parser.parse_args()
     if args.train_clips < 1:
         parser.error(f"--train-clips must be at least 1, got {args.train_clips}")
@@ -380,4 +431,4 @@ if __name__ == "__main__":
         recipe.set_training(args.assignments)
     except ValueError as exc:
         parser.error(str(exc))
-    main(args.out, recipe, evaluate=not args.no_eval)
+    main(args.out, recipe, evaluate=not args.no_eval, jobs=args.jobs)

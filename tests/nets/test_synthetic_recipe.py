@@ -103,8 +103,8 @@ def test_training_options_over_the_recipe_are_checked_and_recorded_in_its_comman
     again.set_training(command.split(" --set ")[1:])
     assert again == recipe
     assert SyntheticRecipe().command(tmp_path).endswith("--train-seed 0")
-    assert dataclasses.replace(recipe, train_clips=64).command(tmp_path) == command.replace(
-        "--train-seed 0", "--train-seed 0 --train-clips 64")
+    assert dataclasses.replace(recipe, train_clips=32).command(tmp_path) == command.replace(
+        "--train-seed 0", "--train-seed 0 --train-clips 32")
     with pytest.raises(ValueError, match="w_dept"):
         recipe.set_training(["w_dept=1"])
     with pytest.raises(ValueError, match="training option w_depth"):
@@ -117,3 +117,32 @@ def test_training_options_over_the_recipe_are_checked_and_recorded_in_its_comman
                           "--train-clips", "0"], check=False, capture_output=True, text=True)
     assert cli.returncode == 2 and "--train-clips must be at least 1, got 0" in cli.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_two_jobs_train_the_baseline_network_beside_the_full_one_as_one_job_would(
+        tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    import torch
+
+    recipe = SyntheticRecipe(train_clips=1, heldout_clips=0, frames=8, width=416, height=128, net="tiny",
+                             sfm_width=416, sfm_height=128,
+                             train={"batch_size": 2, "input_size": [128, 416], "max_steps": 2, "warmup_iters": 1,
+                                    "max_objects": 8, "reid_ids_per_batch": 3, "reid_crops_per_id": 2})
+    threads = torch.get_num_threads()
+    try:
+        record = main(tmp_path, recipe, evaluate=False, jobs=2)
+        assert "baseline network: train" in capfd.readouterr().out  # the second process's progress
+        assert record["jobs"] == 2 and record["training_baseline"]["steps"] == 8
+        assert record["seconds"]["train_baseline"] > 0
+        assert record["training"]["steps"] == 8 and (tmp_path / "train-no3d" / "model.pt").is_file()
+        beside = load_model(tmp_path / "train-baseline" / "model.pt").state_dict()
+        assert torch.get_num_threads() == threads  # main gives the cores back once the second process ends
+        # one job at the second process's threads trains the same network
+        (tmp_path / "train-baseline" / "model.pt").unlink()
+        torch.set_num_threads(max(1, threads // 2))
+        alone = main(tmp_path, recipe, evaluate=False, jobs=1)
+        assert alone["training"] == record["training"]
+        assert all(v.equal(beside[k]) for k, v in load_model(tmp_path / "train-baseline" / "model.pt").state_dict().items())
+    finally:
+        torch.set_num_threads(threads)
+    with pytest.raises(ValueError, match="jobs must be 1 or 2, got 3"):
+        main(tmp_path, recipe, jobs=3)
