@@ -31,7 +31,7 @@ bench: install checkpoints/kitti-like/train-baseline/model.pt
 
 # The trained checkpoint of the benchmarks: the `small` network on generated kitti-like clips, with
 # its held-out metrics (checkpoints/kitti-like/metrics.json), the baseline network trained beside it in a
-# second process. About 80 min on 2 CPU cores; interrupted runs continue. LABELS=truth trains it on the
+# second process. About two hours on 2 CPU cores; interrupted runs continue. LABELS=truth trains it on the
 # true 3D centres instead (Table 4's upper bound).
 LABELS ?= sfm
 CHECKPOINT_DIR := checkpoints/kitti-like$(if $(filter truth,$(LABELS)),-truth,)

@@ -96,7 +96,7 @@ def main() -> None:
     if args.threads is not None and args.threads < 1:
         parser.error(f"--threads must be at least 1, got {args.threads}")
     if not args.checkpoint.is_file():
-        sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about 100 minutes on 2 CPU cores)")
+        sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about two hours on 2 CPU cores)")
     overrides = parse_settings(args.overrides)
     configs = {row: make_config("kitti-mono", row, **overrides) for row in ["baseline", *args.rows, "+3d"]}
     gnn_rows = [row for row, config in configs.items() if config.use_gnn and not config.use_3d]

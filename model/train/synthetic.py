@@ -44,7 +44,7 @@ NUMERIC_PACKAGES = ("torch", "torchvision", "numpy", "scipy", "pycolmap", "openc
 @dataclass
 class SyntheticRecipe:
     """Clips and schedule; the defaults train the `small` network, and the baseline network beside it, in
-    about 80 minutes on 2 CPU cores (`jobs` 2).
+    about two hours on 2 CPU cores (`jobs` 2).
 
     More scenes rather than more passes over a few: 32 training clips at half the epochs of 16 (about
     the same steps) gave the full tracker on the validation clips (seeds 700-703, 710-713, kitti-mono)

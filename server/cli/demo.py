@@ -11,12 +11,12 @@ EXPECTED_QUALITY = (
     "from scratch on 4 clips of 40 frames): on the held-out clip HOTA about 0.35-0.4, MOTA about 0.3-0.4,\n"
     "IDF1 about 0.5 (measured over nine runs: 0.35-0.39 / 0.32-0.42 / 0.50-0.54, 5-14 ID switches) and 3D\n"
     "centres at AbsRel about 0.15 (0.13-0.17, delta<1.25 0.70-0.81). The SfM labeller covers about a third of\n"
-    "the tracks at this resolution. The `small` network of `make checkpoint` (about 100 minutes on 2\n"
-    "cores) reaches HOTA 0.66-0.69 on held-out clips. Its 3D association gains IDF1 over the same\n"
-    "detections linked without 3D at seven training draws (+1.7 on average on 12 held-out clips, +0.1\n"
-    "to +3.0; +1.1 on 24 more; the paper: +1.6) with fewer ID switches, but little MOTA (+0.3; the\n"
-    "paper: +1.1), and its 3D centres beat the paper's SfM labels at five of the seven (AbsRel\n"
-    "0.066-0.078 against 0.082): see bench/README.md."
+    "the tracks at this resolution. The `small` network of `make checkpoint` (64 clips, about two hours\n"
+    "on 2 cores) reaches HOTA 0.72-0.74 on held-out clips. Its 3D association gains IDF1 over the same\n"
+    "detections linked without 3D at five training draws (+1.45 on average on 12 held-out clips, +0.8\n"
+    "to +1.8; about +2.2 on 24 more; the paper: +1.6), but little MOTA (+0.3; the paper: +1.1), and its\n"
+    "3D centres beat the paper's SfM labels at three of the five (AbsRel 0.060-0.079 against 0.082):\n"
+    "see bench/README.md."
 )
 
 
