@@ -27,6 +27,8 @@ import argparse
 import hashlib
 import json
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -297,14 +299,38 @@ def _baseline_child(out: Path, recipe: SyntheticRecipe, threads: int, seconds: A
     seconds.value = time.perf_counter() - start
 
 
-def _start_baseline(out: Path, recipe: SyntheticRecipe, threads: int) -> tuple[Any, Any]:
+@contextmanager
+def _baseline_beside(out: Path, recipe: SyntheticRecipe, seconds: dict[str, float], start: bool) -> Iterator[None]:
+    """With `start`, the baseline network trains in a spawned process while the block runs, each on half of
+    torch's threads (a forked child would share torch's thread pools); an interrupted block stops it (the
+    next run resumes it), a failed child fails the run, and its minutes go into `seconds`."""
+    if not start:
+        yield
+        return
     import multiprocessing
 
-    context = multiprocessing.get_context("spawn")  # a forked child would share torch's thread pools
-    seconds = context.Value("d", 0.0)
-    child = context.Process(target=_baseline_child, args=(out, recipe, threads, seconds), name="train-baseline")
+    import torch
+
+    threads = torch.get_num_threads()
+    half = max(1, threads // 2)
+    context = multiprocessing.get_context("spawn")
+    child_seconds = context.Value("d", 0.0)
+    child = context.Process(target=_baseline_child, args=(out, recipe, half, child_seconds), name="train-baseline")
+    torch.set_num_threads(half)
     child.start()
-    return child, seconds
+    try:
+        yield
+    except BaseException:
+        child.terminate()
+        child.join()
+        raise
+    finally:
+        torch.set_num_threads(threads)  # the evaluation has the cores to itself
+    child.join()
+    if child.exitcode != 0:
+        raise RuntimeError(f"training the baseline network in its own process failed (exit code "
+                           f"{child.exitcode}; its traceback is above); run again to resume it")
+    seconds["train_baseline"] = round(child_seconds.value, 1)
 
 
 def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True, jobs: int = 1) -> dict[str, Any]:
@@ -350,31 +376,12 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
     elif "pseudolabel" in ran and recipe.labels == "sfm":  # new labels: only the network that learns them
         discard("train")
     # The baseline network learns no 3D label, so the SfM and truth recipes would train the same one: truth skips it.
-    beside = None
-    if jobs == 2 and recipe.labels == "sfm" and not (out / "train-baseline" / "model.pt").is_file():
-        import torch
-
-        threads = torch.get_num_threads()
-        torch.set_num_threads(max(1, threads // 2))
-        beside = _start_baseline(out, recipe, max(1, threads // 2))
-    try:
+    beside = jobs == 2 and recipe.labels == "sfm" and not (out / "train-baseline" / "model.pt").is_file()
+    with _baseline_beside(out, recipe, seconds, beside):
         trained = timed("train", train_network)
         if "train" in ran:  # a new network: the ablation network made from the old one is stale
             discard("train-no3d")
         ablation = timed("train_no3d", train_gnn_without_3d)
-    except BaseException:  # an interrupted run stops both trainings; the next one resumes both
-        if beside is not None:
-            beside[0].terminate()
-            beside[0].join()
-        raise
-    if beside is not None:
-        child, child_seconds = beside
-        child.join()
-        if child.exitcode != 0:
-            raise RuntimeError(f"training the baseline network in its own process failed (exit code "
-                               f"{child.exitcode}; its traceback is above); run again to resume it")
-        seconds["train_baseline"] = round(child_seconds.value, 1)
-        torch.set_num_threads(threads)  # the evaluation has the cores to itself
     baseline = timed("train_baseline", train_baseline_network) if recipe.labels == "sfm" else None
     record: dict[str, Any] = {"command": recipe.command(out), "recipe": asdict(recipe), "jobs": jobs, "pseudolabels": pseudo,
                               "training": trained, "training_no3d": ablation, "training_baseline": baseline,
