@@ -26,7 +26,10 @@ demo: install
 test: install tools
 	$(BIN)/python -m pytest -q
 
-bench: install checkpoints/kitti-like/train-baseline/model.pt
+# The benchmarks' checkpoint is brought to the current recipe first: a finished one is only evaluated
+# again (half a minute), one an older recipe trained (fewer clips) gets the new clips and is trained again.
+bench: install
+	$(MAKE) checkpoint LABELS=sfm
 	$(BIN)/python bench/run_all.py
 
 # The trained checkpoint of the benchmarks: the `small` network on generated kitti-like clips, with
@@ -37,7 +40,3 @@ LABELS ?= sfm
 CHECKPOINT_DIR := checkpoints/kitti-like$(if $(filter truth,$(LABELS)),-truth,)
 checkpoint: install
 	$(BIN)/python -m model.train.synthetic --out $(CHECKPOINT_DIR) --labels $(LABELS) --jobs 2
-
-# The last file the recipe makes (the baseline network, trained without 3D labels): an older run lacking it resumes.
-checkpoints/kitti-like/train-baseline/model.pt:
-	$(MAKE) checkpoint LABELS=sfm
