@@ -7,7 +7,11 @@
 
 Stages compose through files in OUT and a stage whose output exists is skipped, so an interrupted
 run continues where it stopped (training resumes from its own checkpoint); labels made with other
-labeller settings than the recipe's are made again, and the network is then trained again:
+labeller settings than the recipe's are made again, and the network is then trained again; networks
+trained with other settings than the recipe's (network, NMS, schedule, labels) are trained again; and
+a recipe whose clips differ from those in OUT (frames, size, seeds) is refused:
+
+    OUT/recipe.json                  the recipe of the latest run, written before its first stage
 
     OUT/clips/NNNN/training/...      KITTI layout: images, labels, calib, poses (held-out clips too)
     OUT/clips-WxH/NNNN/training/...  the same clips at the labeller's resolution (KITTI's 1242x375)
@@ -288,6 +292,41 @@ def environment() -> dict[str, Any]:
     return env
 
 
+# What an earlier run in OUT was made with decides what it can keep: clips are found by name, so clips of
+# other frames, size or seeds would be mixed in; networks are found by file, so the settings they were
+# trained with are compared here (new clips and new labels are found by the stages themselves).
+CLIP_FIELDS = ("frames", "width", "height", "seed")
+NETWORK_FIELDS = ("net", "nms_iou")
+
+
+def _stale_networks(out: Path, recipe: SyntheticRecipe) -> list[str]:
+    """The network folders in OUT an earlier run (OUT/recipe.json, or an older run's metrics.json) trained with
+    other settings than `recipe`'s; refuses a recipe whose clips differ from those in OUT."""
+    earlier = out / "recipe.json"
+    if not earlier.is_file():
+        earlier = out / "metrics.json"
+    if not earlier.is_file():
+        return []
+    data = json.loads(earlier.read_text())
+    before = data.get("recipe", data)
+    now = json.loads(json.dumps(asdict(recipe)))
+    clips = [key for key in CLIP_FIELDS if before.get(key) != now[key]]
+    if clips:
+        raise ValueError(f"{out} holds clips made with {', '.join(f'{k}={before.get(k)}' for k in clips)} "
+                         f"({earlier.name}), this recipe has {', '.join(f'{k}={now[k]}' for k in clips)}: "
+                         "choose another --out, or remove that folder")
+    from model.train import TrainConfig
+
+    defaults = json.loads(json.dumps(TrainConfig().to_dict()))
+
+    def schedule(r: dict[str, Any]) -> dict[str, Any]:  # TrainConfig's defaults under it: a seed of 0 is no seed
+        return {**defaults, **r.get("train", {})}
+
+    if any(before.get(key) != now[key] for key in NETWORK_FIELDS) or schedule(before) != schedule(now):
+        return ["train", "train-baseline"]
+    return ["train"] if before.get("labels") != now["labels"] else []
+
+
 def _baseline_child(out: Path, recipe: SyntheticRecipe, threads: int, seconds: Any) -> None:
     """The baseline network's training in its own process (`jobs` 2): it needs neither labels nor the full network."""
     import torch
@@ -363,8 +402,12 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
             ran.add(stage)
         return result
 
+    stale = _stale_networks(out, recipe)
+    # written before any stage, so that an interrupted run resumes against its own recipe
+    (out / "recipe.json").write_text(json.dumps(asdict(recipe), indent=2))
     timed("synthesise", synthesise)
     pseudo = timed("pseudolabel", pseudolabel)
+
     def discard(*folders: str) -> None:
         """Drop networks made from what a stage has just made again, so that they are trained again."""
         for folder in folders:
@@ -375,6 +418,7 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
         discard("train", "train-baseline")
     elif "pseudolabel" in ran and recipe.labels == "sfm":  # new labels: only the network that learns them
         discard("train")
+    discard(*stale)  # trained with other settings (or other labels) than this recipe's
     # The baseline network learns no 3D label, so the SfM and truth recipes would train the same one: truth skips it.
     beside = jobs == 2 and recipe.labels == "sfm" and not (out / "train-baseline" / "model.pt").is_file()
     with _baseline_beside(out, recipe, seconds, beside):

@@ -56,7 +56,8 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
     plain_stamp = (tmp_path / "train-baseline" / "model.pt").stat().st_mtime_ns
 
     stamp = (tmp_path / "train" / "model.pt").stat().st_mtime_ns
-    again = main(tmp_path, recipe, evaluate=False)  # every stage's output is there: nothing is redone
+    # every stage's output is there: nothing is redone (the CLI's --train-seed 0 is TrainConfig's own seed)
+    again = main(tmp_path, dataclasses.replace(recipe, train={**recipe.train, "seed": 0}), evaluate=False)
     assert (tmp_path / "train" / "model.pt").stat().st_mtime_ns == stamp
     assert again["training"]["steps"] == 8
     assert again["seconds"] == saved["seconds"]  # skipped stages keep the seconds of the run that did them
@@ -82,6 +83,17 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
     assert " --train-clips 2 --set " in more["command"] and (tmp_path / "clips" / "0002").is_dir()
     assert all((tmp_path / f / "model.pt").stat().st_mtime_ns != old
                for f, old in (("train", stamp), ("train-no3d", no3d_stamp), ("train-baseline", plain_stamp)))
+
+    # other training settings over the same folder: every network is trained again; other clips are refused
+    networks = ("train", "train-no3d", "train-baseline")
+    stamps = [(tmp_path / f / "model.pt").stat().st_mtime_ns for f in networks]
+    longer = dataclasses.replace(recipe, train_clips=2, train={**recipe.train, "max_steps": 3})
+    assert main(tmp_path, longer, evaluate=False)["training_baseline"]["steps"] == 12
+    assert all((tmp_path / f / "model.pt").stat().st_mtime_ns != old for f, old in zip(networks, stamps))
+    assert json.loads((tmp_path / "recipe.json").read_text())["train"]["max_steps"] == 3
+    with pytest.raises(ValueError, match=r"holds clips made with frames=12 \(recipe.json\), this recipe has frames=20"):
+        main(tmp_path, dataclasses.replace(longer, frames=20), evaluate=False)
+    assert json.loads((tmp_path / "recipe.json").read_text())["frames"] == 12  # the refused run changed nothing
 
     # Table 4's upper bound: every object's true centre
     truth_file = label_file(tmp_path, dataclasses.replace(recipe, labels="truth"), "0000")
