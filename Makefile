@@ -27,7 +27,7 @@ test: install tools
 	$(BIN)/python -m pytest -q
 
 # The benchmarks' checkpoint is brought to the current recipe first: a finished one is only evaluated
-# again (about a minute), one an older recipe trained (fewer clips) gets the new clips and is trained again.
+# again (about a minute), one an older recipe made (fewer clips, other training settings) is trained again.
 bench: install
 	$(MAKE) checkpoint LABELS=sfm
 	$(BIN)/python bench/run_all.py
