@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from model.formats.kitti import load_sequence
 from model.formats.pseudolabels import read_pseudo_labels
@@ -16,7 +17,8 @@ from model.nets import load_model
 from model.train.synthetic import SyntheticRecipe, clip_root, label_file, main, pseudo_dir
 
 
-def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resumes(tmp_path: Path) -> None:
+def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resumes(
+        tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
     recipe = SyntheticRecipe(train_clips=1, heldout_clips=1, frames=12, width=624, height=188, net="tiny",
                              train={"batch_size": 2, "input_size": [192, 640], "max_steps": 2, "warmup_iters": 1,
                                     "max_objects": 8, "reid_ids_per_batch": 3, "reid_crops_per_id": 2})
@@ -95,6 +97,16 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
         main(tmp_path, dataclasses.replace(longer, frames=20), evaluate=False)
     assert json.loads((tmp_path / "recipe.json").read_text())["frames"] == 12  # the refused run changed nothing
 
+    # a network saved in another checkpoint format version (an older version of this code) is trained again
+    old_format = torch.load(tmp_path / "train-baseline" / "model.pt", weights_only=True)
+    torch.save({**old_format, "version": old_format["version"] - 1}, tmp_path / "train-baseline" / "model.pt")
+    stamps = [(tmp_path / f / "model.pt").stat().st_mtime_ns for f in networks]
+    main(tmp_path, longer, evaluate=False)
+    assert "train-baseline/model.pt: field 'version': checkpoint format version" in capfd.readouterr().out
+    assert [(tmp_path / f / "model.pt").stat().st_mtime_ns == old for f, old in zip(networks, stamps)] == [
+        True, True, False]
+    assert load_model(tmp_path / "train-baseline" / "model.pt").rep3d is None
+
     # Table 4's upper bound: every object's true centre
     truth_file = label_file(tmp_path, dataclasses.replace(recipe, labels="truth"), "0000")
     seq = load_sequence(clip_root(tmp_path, "0000"), "0000", require_labels=True)
@@ -133,8 +145,6 @@ def test_training_options_over_the_recipe_are_checked_and_recorded_in_its_comman
 
 def test_two_jobs_train_the_baseline_network_beside_the_full_one_as_one_job_would(
         tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
-    import torch
-
     recipe = SyntheticRecipe(train_clips=1, heldout_clips=0, frames=8, width=416, height=128, net="tiny",
                              sfm_width=416, sfm_height=128,
                              train={"batch_size": 2, "input_size": [128, 416], "max_steps": 2, "warmup_iters": 1,
