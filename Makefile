@@ -35,7 +35,7 @@ bench: install
 # The trained checkpoint of the benchmarks: the `small` network on generated kitti-like clips, with
 # its held-out metrics (checkpoints/kitti-like/metrics.json), the baseline network trained beside it in a
 # second process. About two hours on 2 CPU cores; interrupted runs continue. LABELS=truth trains it on the
-# true 3D centres instead (Table 4's upper bound).
+# true 3D centres instead (Table 4: labels without SfM's errors).
 LABELS ?= sfm
 CHECKPOINT_DIR := checkpoints/kitti-like$(if $(filter truth,$(LABELS)),-truth,)
 checkpoint: install

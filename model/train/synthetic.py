@@ -481,7 +481,7 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("checkpoints/kitti-like"))
     parser.add_argument("--labels", choices=["sfm", "truth"], default="sfm",
-                        help="3D supervision: SfM pseudo labels (the method) or the true centres (an upper bound)")
+                        help="3D supervision: SfM pseudo labels (the method) or the true centres (labels without SfM's errors: Table 4)")
     parser.add_argument("--train-seed", type=int, default=0,
                         help="seed of the network's initialisation and batches (another training run of the same data)")
     parser.add_argument("--train-clips", type=int, default=SyntheticRecipe.train_clips,

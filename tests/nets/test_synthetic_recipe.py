@@ -107,7 +107,7 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
         True, True, False]
     assert load_model(tmp_path / "train-baseline" / "model.pt").rep3d is None
 
-    # Table 4's upper bound: every object's true centre
+    # Table 4's other supervision: every object's true centre
     truth_file = label_file(tmp_path, dataclasses.replace(recipe, labels="truth"), "0000")
     seq = load_sequence(clip_root(tmp_path, "0000"), "0000", require_labels=True)
     truth = read_pseudo_labels(truth_file, seq.num_frames)
