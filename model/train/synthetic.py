@@ -9,7 +9,7 @@ Stages compose through files in OUT and a stage whose output exists is skipped, 
 run continues where it stopped (training resumes from its own checkpoint); labels made with other
 labeller settings than the recipe's are made again, and the network is then trained again; networks
 trained with other settings than the recipe's (network, NMS, schedule, labels), or saved in another
-checkpoint format version, are trained again; and a recipe whose clips differ from those in OUT
+checkpoint format version (or resuming from one), are trained again; and a recipe whose clips differ from those in OUT
 (frames, size, seeds) is refused:
 
     OUT/recipe.json                  the recipe of the latest run, written before its first stage
@@ -329,18 +329,20 @@ def _stale_networks(out: Path, recipe: SyntheticRecipe) -> list[str]:
 
 
 def _unreadable_networks(out: Path) -> dict[str, str]:
-    """The network folders in OUT whose model.pt this code cannot read (another checkpoint format version,
-    or a damaged file), each with the reason: kept, every later stage would stop on them."""
+    """The network folders in OUT whose model.pt, or resume state, this code cannot read (another checkpoint
+    format version, or a damaged file), each with the reason: left there, they would stop the run that
+    reads them."""
     from model.formats.errors import FormatError
     from model.nets import read_checkpoint
 
     unreadable = {}
     for folder in ("train", "train-no3d", "train-baseline"):
-        if (out / folder / "model.pt").is_file():
-            try:
-                read_checkpoint(out / folder / "model.pt")
-            except FormatError as exc:
-                unreadable[folder] = str(exc)
+        for name in ("model.pt", "checkpoint.pt"):
+            if folder not in unreadable and (out / folder / name).is_file():
+                try:
+                    read_checkpoint(out / folder / name)
+                except FormatError as exc:
+                    unreadable[folder] = str(exc)
     return unreadable
 
 
@@ -437,7 +439,7 @@ def main(out: Path, recipe: SyntheticRecipe | None = None, evaluate: bool = True
         discard("train")
     discard(*stale)  # trained with other settings (or other labels) than this recipe's
     for folder, reason in _unreadable_networks(out).items():
-        say(f"{folder}/{reason} (training it again)")
+        say(f"cannot read {folder}/{reason}; training it again")
         discard(folder)
     # The baseline network learns no 3D label, so the SfM and truth recipes would train the same one: truth skips it.
     beside = jobs == 2 and recipe.labels == "sfm" and not (out / "train-baseline" / "model.pt").is_file()

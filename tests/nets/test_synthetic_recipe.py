@@ -97,14 +97,19 @@ def test_recipe_trains_a_loadable_checkpoint_records_held_out_metrics_and_resume
         main(tmp_path, dataclasses.replace(longer, frames=20), evaluate=False)
     assert json.loads((tmp_path / "recipe.json").read_text())["frames"] == 12  # the refused run changed nothing
 
-    # a network saved in another checkpoint format version (an older version of this code) is trained again
+    # a network saved, or left to resume, in another checkpoint format version (an older version of this code)
+    # is trained again
     old_format = torch.load(tmp_path / "train-baseline" / "model.pt", weights_only=True)
-    torch.save({**old_format, "version": old_format["version"] - 1}, tmp_path / "train-baseline" / "model.pt")
+    old_format["version"] -= 1
+    torch.save(old_format, tmp_path / "train-baseline" / "model.pt")
+    torch.save(old_format, tmp_path / "train-no3d" / "checkpoint.pt")
     stamps = [(tmp_path / f / "model.pt").stat().st_mtime_ns for f in networks]
     main(tmp_path, longer, evaluate=False)
-    assert "train-baseline/model.pt: field 'version': checkpoint format version" in capfd.readouterr().out
+    said = capfd.readouterr().out
+    assert "cannot read train-baseline/model.pt: field 'version': checkpoint format version" in said
+    assert "cannot read train-no3d/checkpoint.pt: field 'version'" in said
     assert [(tmp_path / f / "model.pt").stat().st_mtime_ns == old for f, old in zip(networks, stamps)] == [
-        True, True, False]
+        True, False, False]
     assert load_model(tmp_path / "train-baseline" / "model.pt").rep3d is None
 
     # Table 4's other supervision: every object's true centre
