@@ -9,8 +9,8 @@ Stages compose through files in OUT and a stage whose output exists is skipped, 
 run continues where it stopped (training resumes from its own checkpoint); labels made with other
 labeller settings than the recipe's are made again, and the network is then trained again; networks
 trained with other settings than the recipe's (network, NMS, schedule, labels), or saved in another
-checkpoint format version (or resuming from one), are trained again; and a recipe whose clips differ from those in OUT
-(frames, size, seeds) is refused:
+checkpoint format version (or resuming from one), are trained again; and a recipe whose clips differ
+from those in OUT (frames, size, seeds) is refused:
 
     OUT/recipe.json                  the recipe of the latest run, written before its first stage
 
