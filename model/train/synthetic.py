@@ -31,6 +31,8 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -346,10 +348,22 @@ def _unreadable_networks(out: Path) -> dict[str, str]:
     return unreadable
 
 
-def _baseline_child(out: Path, recipe: SyntheticRecipe, threads: int, seconds: Any) -> None:
+def exit_with_parent(parent: int, every: float = 5.0) -> None:
+    """End this process once `parent` is gone: a parent killed outright (SIGTERM, SIGKILL) runs no `finally`
+    to stop its child, which would train on, orphaned, and race the next run for the same resume state."""
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def _baseline_child(out: Path, recipe: SyntheticRecipe, threads: int, seconds: Any, parent: int) -> None:
     """The baseline network's training in its own process (`jobs` 2): it needs neither labels nor the full network."""
     import torch
 
+    exit_with_parent(parent)
     torch.set_num_threads(threads)
     start = time.perf_counter()
     train_baseline_network(out, recipe, lambda message: print(
@@ -361,7 +375,8 @@ def _baseline_child(out: Path, recipe: SyntheticRecipe, threads: int, seconds: A
 def _baseline_beside(out: Path, recipe: SyntheticRecipe, seconds: dict[str, float], start: bool) -> Iterator[None]:
     """With `start`, the baseline network trains in a spawned process while the block runs, each on half of
     torch's threads (a forked child would share torch's thread pools); an interrupted block stops it (the
-    next run resumes it), a failed child fails the run, and its minutes go into `seconds`."""
+    next run resumes it; a parent killed outright, the child stops itself), a failed child fails the run,
+    and its minutes go into `seconds`."""
     if not start:
         yield
         return
@@ -373,7 +388,8 @@ def _baseline_beside(out: Path, recipe: SyntheticRecipe, seconds: dict[str, floa
     half = max(1, threads // 2)
     context = multiprocessing.get_context("spawn")
     child_seconds = context.Value("d", 0.0)
-    child = context.Process(target=_baseline_child, args=(out, recipe, half, child_seconds), name="train-baseline")
+    child = context.Process(target=_baseline_child, args=(out, recipe, half, child_seconds, os.getpid()),
+                            name="train-baseline")
     torch.set_num_threads(half)
     child.start()
     try:

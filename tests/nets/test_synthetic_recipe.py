@@ -173,3 +173,56 @@ def test_two_jobs_train_the_baseline_network_beside_the_full_one_as_one_job_woul
         torch.set_num_threads(threads)
     with pytest.raises(ValueError, match="jobs must be 1 or 2, got 3"):
         main(tmp_path, recipe, jobs=3)
+
+
+CHILD_OF_A_KILLED_PARENT = """
+import multiprocessing, os, signal, sys, time
+sys.path.insert(0, {root!r})
+from model.train.synthetic import exit_with_parent
+
+
+def child(parent):
+    if {watch}:
+        exit_with_parent(parent, every=0.1)
+    time.sleep(30)
+
+
+if __name__ == "__main__":
+    process = multiprocessing.get_context("spawn").Process(target=child, args=(os.getpid(),))
+    process.start()
+    print(process.pid, flush=True)
+    time.sleep(3)
+    os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def _running(pid: int) -> bool:
+    """Whether the process is alive (a zombie, dead but not yet reaped by its new parent, is not)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.parametrize("watch", [True, False])
+def test_the_baseline_networks_process_ends_when_its_parent_is_killed(tmp_path: Path, watch: bool) -> None:
+    """`make checkpoint`'s parent killed with SIGKILL (or SIGTERM) runs no cleanup; its child must stop itself."""
+    import time
+
+    script = tmp_path / "parent.py"
+    script.write_text(CHILD_OF_A_KILLED_PARENT.format(root=str(Path(__file__).resolve().parents[2]), watch=watch))
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    try:
+        parent.wait(timeout=60)
+        deadline = time.monotonic() + 5
+        while _running(child) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _running(child) != watch
+    finally:
+        if _running(child):
+            import os
+            import signal
+
+            os.kill(child, signal.SIGKILL)
+        parent.stdout.close()
