@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -207,8 +210,6 @@ def _running(pid: int) -> bool:
 @pytest.mark.parametrize("watch", [True, False])
 def test_the_baseline_networks_process_ends_when_its_parent_is_killed(tmp_path: Path, watch: bool) -> None:
     """`make checkpoint`'s parent killed with SIGKILL (or SIGTERM) runs no cleanup; its child must stop itself."""
-    import time
-
     script = tmp_path / "parent.py"
     script.write_text(CHILD_OF_A_KILLED_PARENT.format(root=str(Path(__file__).resolve().parents[2]), watch=watch))
     parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
@@ -221,8 +222,5 @@ def test_the_baseline_networks_process_ends_when_its_parent_is_killed(tmp_path: 
         assert _running(child) != watch
     finally:
         if _running(child):
-            import os
-            import signal
-
             os.kill(child, signal.SIGKILL)
         parent.stdout.close()
