@@ -11,7 +11,11 @@ a common "car" part (`--shared`: cosine between two cars' prototypes), as real R
 the "+gnn" rows equal the rows before them, and Table 4 (the 3D representation learned from SfM
 labels or from true 3D) needs images, so neither is measured here.
 
-    .venv/bin/python bench/ablations.py [--seqs 0000,0001] [--noise 0.5] [--shared 0.3]
+    .venv/bin/python bench/ablations.py [--seqs 0000,0001] [--noise 0.5] [--shared 0.3] [--rows +3d ...]
+        [--set KEY=VALUE ...]
+
+`--set` puts tracker settings over the `kitti` preset on every row (e.g. `box_gate=true refind=true`),
+so that a setting is measured against the rows as they are: run it once with and once without.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from kitti_tracking import BENCH_CONFIG, DEFAULT_DATA, Sequence, load, score
 
 from model.formats.kitti import read_labels
-from model.track import ABLATIONS, Tracker, make_config, track_sequence
+from model.track import ABLATIONS, Tracker, make_config, parse_settings, track_sequence
 from model.track.tracker import box_iou
 from model.types import Detections
 
@@ -64,7 +68,16 @@ def main() -> None:
     parser.add_argument("--seqs", default=",".join(f"{i:04d}" for i in range(11)))
     parser.add_argument("--noise", type=float, default=0.5, help="embedding noise (same-object cosine ~ 1/(1+n^2))")
     parser.add_argument("--shared", type=float, default=0.3, help="cosine between two objects' prototypes")
+    parser.add_argument("--rows", nargs="*", choices=list(ABLATIONS), default=list(ABLATIONS), metavar="ROW",
+                        help=f"ablation rows (default all: {', '.join(ABLATIONS)})")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="overrides",
+                        help="tracker settings over the kitti preset, e.g. refind=true (every row)")
     args = parser.parse_args()
+    try:
+        overrides = parse_settings(args.overrides)
+        configs = {name: make_config("kitti", name, **{**BENCH_CONFIG, **overrides}) for name in args.rows}
+    except (TypeError, ValueError) as error:
+        parser.error(str(error))
     if not (args.data / "training" / "label_02").is_dir():
         sys.exit(f"KITTI tracking data not found under {args.data} (see ../shared/data/README.md)")
     from tabulate import tabulate
@@ -74,14 +87,14 @@ def main() -> None:
     dets = {s.name: with_embeddings(s, args.noise, args.shared, rng) for s in seqs}
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for name in ABLATIONS:
-            tracker = Tracker(make_config("kitti", name, **BENCH_CONFIG))
+        for name, config in configs.items():
+            tracker = Tracker(config)
             results = {s.name: track_sequence(tracker, dets[s.name], s.num_frames, s.poses)[0] for s in seqs}
             m = score(seqs, results, Path(tmp))
             rows.append([name, *(100 * m[k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")), int(m["IDSW"])])
             print(f"{name}: HOTA {rows[-1][1]:.2f}", flush=True)
     print(f"\n{len(seqs)} sequences, class car, simulated embeddings (noise {args.noise}, shared {args.shared}), "
-          "geometric scorer")
+          f"geometric scorer{''.join(f', {item}' for item in args.overrides)}")
     print(tabulate(rows, headers=["ablation", "HOTA", "DetA", "AssA", "MOTA", "IDF1", "IDSW"], floatfmt=".2f"))
 
 
