@@ -14,8 +14,8 @@ labels or from true 3D) needs images, so neither is measured here.
     .venv/bin/python bench/ablations.py [--seqs 0000,0001] [--noise 0.5] [--shared 0.3] [--rows +3d ...]
         [--set KEY=VALUE ...]
 
-`--set` puts tracker settings over the `kitti` preset on every row (e.g. `box_gate=true refind=true`),
-so that a setting is measured against the rows as they are: run it once with and once without.
+`--set` puts tracker settings over the `kitti` preset on every row (e.g. `box_gate=true`), so
+that a setting is measured against the rows as they are: run it once with and once without.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def main() -> None:
     parser.add_argument("--rows", nargs="*", choices=list(ABLATIONS), default=list(ABLATIONS), metavar="ROW",
                         help=f"ablation rows (default all: {', '.join(ABLATIONS)})")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="overrides",
-                        help="tracker settings over the kitti preset, e.g. refind=true (every row)")
+                        help="tracker settings over the kitti preset, e.g. box_gate=true (every row)")
     args = parser.parse_args()
     try:
         overrides = parse_settings(args.overrides)

@@ -48,11 +48,6 @@ class TrackerConfig:
     # ratio of a turning or truncated car far off, while the 3D gate and the appearance still hold it.
     # Short tracklets are mostly false detections, which this would keep alive (docs/tracking.md).
     lost_gate_hits: int = 0
-    # With the 3D term, confirmed tracklets that no stage matched meet the high-score detections left over once
-    # more, on the 3D gate and the appearance gate alone: the box gate and the learned matching refuse a car
-    # whose box jumped (cut by the image border, half hidden), which would otherwise start again under a new id
-    # (docs/tracking.md; no preset sets it until it is measured with learned weights).
-    refind: bool = False
     # 3D Kalman filter, metres and frames
     meas_std: float = 0.3  # noise of a measured centre across the line of sight
     meas_depth_rel: float = 0.02  # extra noise along the line of sight, per metre of depth

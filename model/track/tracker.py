@@ -15,7 +15,7 @@ from scipy.stats import chi2
 from model.geometry import transform_points
 from model.track.config import TrackerConfig
 from model.track.kalman import BatchKalman, BoxKalman, box_to_xyah, white_noise_q
-from model.track.scoring import GeometricScorer, PairGeometry, Scorer, position_similarity
+from model.track.scoring import GeometricScorer, PairGeometry, Scorer
 from model.types import Detections, TrackState
 
 
@@ -239,25 +239,7 @@ class Tracker:
             ok = (stage_iou >= cfg.iou_threshold) & appearance_ok[recent][:, high]
             more, _, high = self._match(stage_iou, ok, recent, high)
             matches += more
-        if cfg.refind and cfg.use_3d and centers is not None and len(high):
-            more, high = self._refind(centers, matches, high, appearance_ok)
-            matches += more
         return matches, high
-
-    def _refind(self, centers: np.ndarray, matches: list[tuple[int, int]], high: np.ndarray,
-                appearance_ok: np.ndarray) -> tuple[list[tuple[int, int]], np.ndarray]:
-        """The `refind` stage: confirmed tracklets with a 3D filter that no stage matched, against the
-        high-score detections left, on the 3D gate and the appearance gate alone, by the 3D likelihood."""
-        free = np.ones(len(self.tracks), bool)
-        free[[k for k, _ in matches]] = False
-        rows = np.flatnonzero(free & self.confirmed & self.has3d)
-        if not len(rows):
-            return [], high
-        d2 = mahalanobis2(self.kf3d.mean[rows], self.s3d_inv[rows], centers[high])
-        ok = (d2 <= self.gate3d) & appearance_ok[rows][:, high]
-        sim = position_similarity(PairGeometry(d2, None, self.s3d_spread[rows]), self.config)
-        more, _, high = self._match(sim, ok, rows, high)
-        return more, high
 
     def update(self, dets: Detections, world_from_camera: np.ndarray | None = None) -> list[TrackState]:
         """Track one frame; returns the confirmed tracklets seen in it (detection box, filtered 3D centre)."""

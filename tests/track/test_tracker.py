@@ -288,26 +288,3 @@ def test_a_track_seen_a_frame_ago_keeps_its_box_when_the_gates_refuse_its_new_sh
     ids = {s.frame: s.track_id for s in states if s.frame >= 10}
     assert len(first_ids) == 2 and ids[10] == ids[19]
     assert (ids[24] == ids[19]) == (recent_iou > 0)
-
-
-def truncated_return_scene(seen: int = 15) -> dict[int, Detections]:
-    """A parked car seen for `seen` frames, missed for 3, back at the same 3D place with a box a third as wide
-    and shifted (cut by the image border, say): the box gate refuses it, on place as well as shape."""
-    scene = {f: dets([box_at(450)], centers=[[0.0, 0.0, 20.0]]) for f in range(seen)}
-    scene.update({f: dets([[455.0, 170.0, 475.0, 230.0]], centers=[[0.0, 0.0, 20.0]]) for f in range(seen + 3, seen + 8)})
-    return scene
-
-
-@pytest.mark.parametrize("refind", [False, True])
-def test_a_car_whose_box_jumped_keeps_its_id_with_the_refind_stage(refind: bool):
-    config = make_config("default", box_gate=True, min_hits=1, refind=refind)
-    states, _ = track_sequence(Tracker(config), truncated_return_scene(), 23)
-    ids = {s.frame: s.track_id for s in states}
-    assert (ids[22] == ids[0]) == refind
-
-
-def test_the_refind_stage_needs_the_3d_term():
-    config = make_config("default", "2d_feature+3d_kf", box_gate=True, min_hits=1, refind=True)
-    states, _ = track_sequence(Tracker(config), truncated_return_scene(), 23)
-    ids = {s.frame: s.track_id for s in states}
-    assert ids[22] != ids[0]
