@@ -84,16 +84,18 @@ def score_tracks(clips: list[EvalClip], tracked: list[list[TrackState]], model: 
     from model.track.io import format_tracks
 
     names = dict(enumerate(model.config.classes)) if model is not None else None
+    # Keyed by place as well as name: clip sets made apart (two validation seeds) both name theirs 0000, 0001...
+    keys = [f"{index:03d}-{clip.seq.name}" for index, clip in enumerate(clips)]
     with tempfile.TemporaryDirectory(prefix="p3d-heldout-") as tmp:
         files = []
-        for clip, states in zip(clips, tracked):
+        for key, clip, states in zip(keys, clips, tracked):
             seq = clip.seq
-            result = Path(tmp) / f"{seq.name}.txt"
+            result = Path(tmp) / f"{key}.txt"
             result.write_text(format_tracks(states, "kitti", names))
-            files.append(SequenceFiles(seq.name, seq.root / "label_02" / f"{seq.name}.txt", result, seq.num_frames))
+            files.append(SequenceFiles(key, seq.root / "label_02" / f"{seq.name}.txt", result, seq.num_frames))
         data = preprocess(files, "kitti")
     combined = evaluate_data(data)["COMBINED"]
-    truth = [data[clip.seq.name]["gt_dets"] for clip in clips]
+    truth = [data[key]["gt_dets"] for key in keys]
     gt = sum(len(boxes) for frames in truth for boxes in frames)
     undetected = sum(_undetected(clip.dets, frames) for clip, frames in zip(clips, truth))
     return {**{k: float(combined[k]) for k in (*TRACKING_KEYS, *SWITCH_COLUMNS[1:])}, "GT": float(gt),

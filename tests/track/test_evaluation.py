@@ -108,3 +108,18 @@ def test_depth_scores_of_the_tracks_centres(clip_root: Path) -> None:
     assert reported >= tracks["count"] > on_labelled["count"] > 0
     assert tracks["abs_rel"] < 0.02  # exact centres in, a Kalman filter of static and moving cars out
     assert "tracker" not in depth_scores([clip])
+
+
+def test_clips_of_the_same_name_from_two_sets_score_together(clip_root: Path, tmp_path: Path) -> None:
+    """Two clip sets made apart both name their clips 0000, 0001...: scored together, each counts once."""
+    from model.synth import generate, preset
+
+    generate(preset("kitti-like", frames=12, width=624, height=188, seed=4, write_video=False, write_mot=False,
+                    write_instances=False), tmp_path)
+    first, second = truth_clip(clip_root, 1.0, 1.0), truth_clip(tmp_path / "training", 1.0, 1.0)
+    config = make_config("kitti")
+    alone = [tracking_scores([clip], None, config) for clip in (first, second)]
+    both = tracking_scores([first, second], None, config)
+    assert alone[0]["GT"] != alone[1]["GT"]
+    assert both["GT"] == alone[0]["GT"] + alone[1]["GT"]
+    assert both["FN"] == alone[0]["FN"] + alone[1]["FN"] and both["FP"] == alone[0]["FP"] + alone[1]["FP"]
