@@ -95,10 +95,13 @@ def main() -> None:
     args = parser.parse_args()
     if args.threads is not None and args.threads < 1:
         parser.error(f"--threads must be at least 1, got {args.threads}")
+    try:
+        overrides = parse_settings(args.overrides)
+        configs = {row: make_config("kitti-mono", row, **overrides) for row in ["baseline", *args.rows, "+3d"]}
+    except (TypeError, ValueError) as error:
+        parser.error(str(error))
     if not args.checkpoint.is_file():
         sys.exit(f"no checkpoint at {args.checkpoint}: run `make checkpoint` first (about two hours on 2 CPU cores)")
-    overrides = parse_settings(args.overrides)
-    configs = {row: make_config("kitti-mono", row, **overrides) for row in ["baseline", *args.rows, "+3d"]}
     gnn_rows = [row for row, config in configs.items() if config.use_gnn and not config.use_3d]
     no3d_path = args.no3d_checkpoint or args.checkpoint.parents[1] / "train-no3d" / "model.pt"
     if gnn_rows and not no3d_path.is_file():
