@@ -184,17 +184,20 @@ sys.path.insert(0, {root!r})
 from model.train.synthetic import exit_with_parent
 
 
-def child(parent):
+def child(parent, armed):
     if {watch}:
         exit_with_parent(parent, every=0.1)
-    time.sleep(30)
+    armed.send(True)
+    time.sleep(60)  # past the test's deadline: only the watch may end it sooner
 
 
 if __name__ == "__main__":
-    process = multiprocessing.get_context("spawn").Process(target=child, args=(os.getpid(),))
+    context = multiprocessing.get_context("spawn")
+    wait_for, armed = context.Pipe(duplex=False)
+    process = context.Process(target=child, args=(os.getpid(), armed))
     process.start()
     print(process.pid, flush=True)
-    time.sleep(3)
+    wait_for.poll(120)  # the spawned child's imports take seconds, more on a loaded machine
     os.kill(os.getpid(), signal.SIGKILL)
 """
 
@@ -215,8 +218,10 @@ def test_the_baseline_networks_process_ends_when_its_parent_is_killed(tmp_path: 
     parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
     child = int(parent.stdout.readline())
     try:
-        parent.wait(timeout=60)
-        deadline = time.monotonic() + 5
+        parent.wait(timeout=150)
+        # A watched child ends within its 0.1 s poll once the parent is gone (20 s: room for a loaded machine);
+        # an unwatched one, the control, would still be asleep long after that poll.
+        deadline = time.monotonic() + (20 if watch else 2)
         while _running(child) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert _running(child) != watch
